@@ -1,0 +1,28 @@
+"""The one error hierarchy of the toolkit.
+
+Library code raises these; the CLI turns them into a single ``error: ...`` line and a
+non-zero exit code (``exit_code``), never a traceback. Messages say what went wrong, on which
+file, and what the user can do about it.
+"""
+
+from __future__ import annotations
+
+
+class MarsLGPRError(Exception):
+    """Base class of every error the toolkit raises on purpose."""
+
+    exit_code: int = 1
+
+
+class UsageError(MarsLGPRError):
+    """The user asked for something that cannot be done as asked (bad option, bad path)."""
+
+    exit_code = 2
+
+
+class ConfigError(MarsLGPRError):
+    """A shipped or user-supplied configuration file is missing or malformed."""
+
+
+class DataError(MarsLGPRError):
+    """Input data (a bag, a pose file, a manifest) is unreadable or inconsistent."""

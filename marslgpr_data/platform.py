@@ -1,0 +1,49 @@
+"""The data-collection platform: a Clearpath Husky A200 with a NOGGIN 500 GPR at the rear.
+
+One place for the physical constants that both the synthetic world and the converter use.
+
+The MarsLGPR paper prints "wheel separation W = 0.165 m, wheel radius R = 0.5455 m". On a Husky
+those two are swapped: its wheels are 0.33 m across (radius 0.165 m) and its track is 0.5455 m
+wide. The defaults here are the physically right values; both stay parameters.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Platform:
+    """Geometry and sensor constants of the rover."""
+
+    wheel_radius: float = 0.165
+    """Wheel radius R in metres."""
+    wheel_separation: float = 0.5455
+    """Distance W between the left and right wheel centre lines in metres."""
+    ticks_per_metre: float = 78_000.0
+    """Wheel encoder resolution, as stated in the paper."""
+    gpr_lever_arm: tuple[float, float] = (-0.65, 0.0)
+    """GPR antenna position in the body frame (x forward, y left), metres: behind the base."""
+    gpr_samples: int = 200
+    """Samples per GPR trace."""
+    gpr_sample_interval_ns: float = 0.1
+    """Time between two samples of a trace: 100 ps, a 20 ns window."""
+    gpr_rate_hz: float = 5.0
+    """Free-run trigger rate of the GPR."""
+    gpr_stack: int = 3
+    """Consecutive repeats the paper averages into one trace (5 Hz / 3 = 1.67 Hz)."""
+    gpr_centre_frequency_mhz: float = 500.0
+
+    @property
+    def radians_per_tick(self) -> float:
+        """Wheel rotation of one encoder tick."""
+        return 1.0 / (self.ticks_per_metre * self.wheel_radius)
+
+    @property
+    def ticks_per_revolution(self) -> float:
+        return self.ticks_per_metre * 2.0 * math.pi * self.wheel_radius
+
+
+HUSKY = Platform()
+"""The MarsLGPR rover with its physically right defaults."""

@@ -1,0 +1,32 @@
+"""A synthetic Mars-analog world that writes real ROS bags and knows the truth.
+
+``synthesize(out_dir, ...)`` is the entry point; ``simulate`` gives one sequence in memory.
+See ``docs/synthetic.md`` for the physics and the file layout.
+"""
+
+from .driver import DriverQuirks
+from .generate import MANIFEST_NAME, plan_sequences, synthesize
+from .radar import Radar, RadarSettings
+from .rover import DriveProfile
+from .sensors import SensorSettings
+from .sequence import SynthConfig, SyntheticSequence, simulate
+from .sites import SITES, Site, get_site
+from .subsurface import Subsurface
+
+__all__ = [
+    "MANIFEST_NAME",
+    "SITES",
+    "DriveProfile",
+    "DriverQuirks",
+    "Radar",
+    "RadarSettings",
+    "SensorSettings",
+    "Site",
+    "Subsurface",
+    "SynthConfig",
+    "SyntheticSequence",
+    "get_site",
+    "plan_sequences",
+    "simulate",
+    "synthesize",
+]

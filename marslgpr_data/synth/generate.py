@@ -1,0 +1,206 @@
+"""``synthesize``: write a directory of synthetic MarsLGPR-like sequences, safely.
+
+Layout of ``OUT_DIR``::
+
+    manifest.json                      what was written: files, sizes, sha256, site, seed
+    01-12-17-01-44/
+        ros1/01-12-17-01-44.bag        ROS1 bag
+        ros2-mcap/01-12-17-01-44/      ROS2 bag directory (metadata.yaml + .mcap)
+        ros2-sqlite/01-12-17-01-44/    ROS2 bag directory (metadata.yaml + .db3)
+        01-12-17-01-44_poses.txt       RTAB-Map-like reference poses (TUM)
+        01-12-17-01-44_truth.npz       the truth (numpy .npz)
+
+Each sequence is written into a hidden staging directory and renamed into place when
+complete; ``manifest.json`` is written last. Bad input is refused before anything is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..bags import BagFormat
+from ..errors import UsageError
+from ..topics import TopicMap, load_topics
+from .output import write_bags, write_reference, write_truth
+from .sequence import SynthConfig, simulate
+from .sites import SITES, get_site
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_FORMAT_VERSION = 1
+MDRS_TIMEZONE = timezone(timedelta(hours=-7), "MST")
+"""Sequence names are the local time at the Mars Desert Research Station."""
+
+
+@dataclass(frozen=True)
+class SequencePlan:
+    name: str
+    site: str
+    start: datetime
+    index: int
+
+
+def plan_sequences(count: int, duration_s: float, sites: Sequence[str], seed: int) -> list[SequencePlan]:
+    """Names, sites and start times: January 2024 field days, as the real sequences are named.
+
+    Sites are used in the order given, round robin; each sequence gets a fresh random ground.
+    """
+    rng = np.random.default_rng([seed, 0x5EED])
+    day = datetime(2024, 1, int(rng.integers(10, 16)), int(rng.integers(9, 12)), tzinfo=MDRS_TIMEZONE)
+    start = day + timedelta(seconds=int(rng.integers(0, 3600)))
+    plans = []
+    for i in range(count):
+        plans.append(SequencePlan(start.strftime("%m-%d-%H-%M-%S"), sites[i % len(sites)], start, i))
+        start += timedelta(seconds=int(duration_s + rng.integers(60, 900)))
+        if start.hour >= 17:  # the field day is over: next morning
+            start = (start + timedelta(days=1)).replace(hour=9) + timedelta(
+                seconds=int(rng.integers(0, 3600))
+            )
+    return plans
+
+
+def estimate_bytes(count: int, config: SynthConfig, formats: Sequence[BagFormat]) -> int:
+    """A generous estimate of what the run will write, to refuse a run that cannot fit."""
+    per_second = 200 * 4 * 5 + 400 * 200 + 700 * 50 + 800 * 50  # GPR, IMU, joints, odom
+    if config.cameras:
+        width, height = config.camera_size
+        per_second += 2 * width * height * 4 * config.sensors.camera_rate_hz
+    return int(count * len(formats) * per_second * config.duration_s * 1.1) + 10_000_000
+
+
+def _check_output_dir(out_dir: Path) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"{out_dir} is a file; give synth a new or empty directory")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        raise UsageError(f"{out_dir} is not empty; give synth a new or empty directory (it never overwrites)")
+
+
+def sha256(path: Path, block: int = 1 << 22) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        while chunk := f.read(block):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _file_kind(path: Path) -> str:
+    if path.name.endswith("_poses.txt"):
+        return "poses"
+    if path.name.endswith("_truth.npz"):
+        return "truth"
+    if path.name == "metadata.yaml":
+        return "bag-metadata"
+    return "bag"
+
+
+def synthesize(
+    out_dir: str | Path,
+    *,
+    sequences: int = 2,
+    sites: Sequence[str] = tuple(SITES),
+    formats: Sequence[BagFormat | str] = (BagFormat.ROS1,),
+    config: SynthConfig | None = None,
+    seed: int = 0,
+    topics: TopicMap | None = None,
+    on_sequence: Callable[[SequencePlan, int], Callable[[int], None] | None] | None = None,
+) -> dict[str, Any]:
+    """Simulate ``sequences`` sequences and write them under ``out_dir``; return the manifest.
+
+    ``on_sequence(plan, total_messages)`` is called before each sequence is written and may
+    return a callback that receives the number of messages written as they are written.
+    """
+    config = config or SynthConfig()
+    out_dir = Path(out_dir)
+    if sequences < 1:
+        raise UsageError(f"--sequences must be at least 1, not {sequences}")
+    if not config.duration_s > 0:
+        raise UsageError(f"--duration must be a positive number of seconds, not {config.duration_s:g}")
+    if not sites:
+        raise UsageError(f"give at least one site; choose from {', '.join(SITES)}")
+    site_specs = [get_site(name) for name in sites]
+    try:
+        fmts = list(dict.fromkeys(BagFormat(f) for f in formats))
+    except ValueError:
+        raise UsageError(f"unknown format in {list(formats)}; choose from {', '.join(BagFormat)}") from None
+    topics = topics or load_topics()
+    _check_output_dir(out_dir)
+    needed = estimate_bytes(sequences, config, fmts)
+    probe = out_dir if out_dir.exists() else next(p for p in out_dir.absolute().parents if p.exists())
+    free = shutil.disk_usage(probe).free
+    if needed > free:
+        raise UsageError(
+            f"{out_dir}: about {needed / 1e9:.1f} GB needed but {free / 1e9:.1f} GB free; "
+            "write elsewhere, or use fewer sequences, a shorter --duration or --no-cameras"
+        )
+
+    created = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries = []
+    staging: Path | None = None
+    try:
+        for plan in plan_sequences(sequences, config.duration_s, sites, seed):
+            site = site_specs[plan.index % len(site_specs)]
+            start_ns = int(plan.start.timestamp()) * 1_000_000_000
+            seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
+            staging = out_dir / f".{plan.name}.partial"
+            progress = on_sequence(plan, sum(seq.message_counts().values()) * 1) if on_sequence else None
+            write_bags(seq, staging, fmts, topics, progress)
+            write_reference(seq, staging / topics.reference_path(plan.name))
+            write_truth(seq, staging / f"{plan.name}_truth.npz")
+            staging.rename(out_dir / plan.name)
+            staging = None
+            final = out_dir / plan.name
+            files = [
+                {
+                    "path": p.relative_to(out_dir).as_posix(),
+                    "size": p.stat().st_size,
+                    "sha256": sha256(p),
+                    "kind": _file_kind(p),
+                }
+                for p in sorted(final.rglob("*"))
+                if p.is_file()
+            ]
+            entries.append(
+                {
+                    "name": plan.name,
+                    "files": files,
+                    "synthetic": {
+                        "site": site.name,
+                        "duration_s": config.duration_s,
+                        "seed": [seed, plan.index],
+                        "start_time": plan.start.isoformat(),
+                        "formats": [f.value for f in fmts],
+                        "cameras": config.cameras,
+                        "slip_mean": float(seq.slip.mean()),
+                        "message_counts": seq.message_counts(),
+                    },
+                }
+            )
+        manifest = {
+            "format_version": MANIFEST_FORMAT_VERSION,
+            "dataset": "marslgpr-synthetic",
+            "generator": f"marslgpr-data {__version__} synth",
+            "seed": seed,
+            "topics": topics.name,
+            "sequences": entries,
+        }
+        tmp = out_dir / f".{MANIFEST_NAME}.partial"
+        tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, out_dir / MANIFEST_NAME)
+    except BaseException:
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
+    return manifest
