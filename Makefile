@@ -29,7 +29,7 @@ demo: $(VENV)/.installed
 	@find $(DEMO_DIR) -type f -not -name '.*' | sort
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -n auto -q
+	$(BIN)/python -m pytest -n auto --dist loadfile -q
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check marslgpr_data tests benchmarks

@@ -93,7 +93,7 @@ def package(
             n = 2 if rng.random() < 0.8 else 3
         n = min(n, total - k)
         k += n
-        receipt = acquired_s[k - 1] + max(0.0, rng.normal(quirks.latency_s, quirks.latency_jitter_s))
+        receipt = acquired_s[k - 1] + max(0.002, rng.normal(quirks.latency_s, quirks.latency_jitter_s))
         stamps.append(receipt)
         offsets.append(k)
         kinds.append(KIND_MULTI if n > 1 else KIND_NORMAL)
