@@ -54,9 +54,7 @@ def app() -> None:
     help="Also write the two ZED image topics (about 2.2 GB a minute per format).",
 )
 @click.option("--seed", default=0, show_default=True, help="Random seed; the same seed writes the same data.")
-def synth(
-    out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, cameras: bool, seed: int
-) -> None:
+def synth(out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, cameras: bool, seed: int) -> None:
     """Write synthetic Mars-analog sequences into OUT_DIR as real ROS bags.
 
     Each sequence drives a simulated Husky over a fresh random site and records the topics of

@@ -88,9 +88,7 @@ def load_topics(path: str | Path | None = None) -> TopicMap:
         if not isinstance(spec.get("msgtype"), str) or "/msg/" not in spec["msgtype"]:
             raise fail(f"role {name!r} needs a 'msgtype' like 'pkg/msg/Type'")
         options = {k: v for k, v in spec.items() if k not in {"topic", "msgtype", "optional"}}
-        roles[name] = TopicRole(
-            name, spec["topic"], spec["msgtype"], bool(spec.get("optional", False)), options
-        )
+        roles[name] = TopicRole(name, spec["topic"], spec["msgtype"], bool(spec.get("optional", False)), options)
     missing = [r for r in REQUIRED_ROLES if r not in roles]
     if missing:
         raise fail(f"missing role(s) {', '.join(missing)}")

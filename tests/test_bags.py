@@ -38,11 +38,7 @@ def _read_all(path: Path) -> dict[str, list]:
 
 @pytest.fixture(scope="module")
 def decoded(world: Path) -> dict[tuple[str, BagFormat], dict[str, list]]:
-    return {
-        (name, fmt): _read_all(fmt.bag_path(world / name, name))
-        for name in _names(world)
-        for fmt in BagFormat
-    }
+    return {(name, fmt): _read_all(fmt.bag_path(world / name, name)) for name in _names(world) for fmt in BagFormat}
 
 
 def test_layout_and_manifest_checksums(world: Path) -> None:

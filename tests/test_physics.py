@@ -48,9 +48,7 @@ def test_ricker_peaks_at_zero_with_500_mhz_zero_crossings() -> None:
     w = ricker(t, 0.5)
     assert w.max() == pytest.approx(1.0) and t[w.argmax()] == pytest.approx(0.0)
     # zero crossings of a Ricker at f: t = +-1 / (pi f sqrt(2))
-    assert np.interp(0.0, -w[3000:3500], t[3000:3500]) == pytest.approx(
-        1 / (np.pi * 0.5 * np.sqrt(2)), abs=1e-3
-    )
+    assert np.interp(0.0, -w[3000:3500], t[3000:3500]) == pytest.approx(1 / (np.pi * 0.5 * np.sqrt(2)), abs=1e-3)
 
 
 @pytest.mark.parametrize("site", ["sand", "wash"])

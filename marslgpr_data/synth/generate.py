@@ -63,9 +63,7 @@ def plan_sequences(count: int, duration_s: float, sites: Sequence[str], seed: in
         plans.append(SequencePlan(start.strftime("%m-%d-%H-%M-%S"), sites[i % len(sites)], start, i))
         start += timedelta(seconds=int(duration_s + rng.integers(60, 900)))
         if start.hour >= 17:  # the field day is over: next morning
-            start = (start + timedelta(days=1)).replace(hour=9) + timedelta(
-                seconds=int(rng.integers(0, 3600))
-            )
+            start = (start + timedelta(days=1)).replace(hour=9) + timedelta(seconds=int(rng.integers(0, 3600)))
     return plans
 
 

@@ -34,9 +34,7 @@ class MessageBuilder:
         return self._t["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
     def _quaternion(self, q: np.ndarray) -> Any:
-        return self._t["geometry_msgs/msg/Quaternion"](
-            x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
-        )
+        return self._t["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
     def gpr_trace(self, stamp_ns: int, seq: int, frame_id: str, trace: np.ndarray) -> Any:
         return self._t[GPR_TRACE_MSGTYPE](
@@ -62,9 +60,7 @@ class MessageBuilder:
             linear_acceleration_covariance=np.diag([1e-3] * 3).ravel(),
         )
 
-    def joint_state(
-        self, stamp_ns: int, seq: int, names: list[str], position: np.ndarray, velocity: np.ndarray
-    ) -> Any:
+    def joint_state(self, stamp_ns: int, seq: int, names: list[str], position: np.ndarray, velocity: np.ndarray) -> Any:
         return self._t["sensor_msgs/msg/JointState"](
             header=self.header(stamp_ns, seq, ""),
             name=names,
@@ -73,9 +69,7 @@ class MessageBuilder:
             effort=np.zeros(len(names)),
         )
 
-    def odometry(
-        self, stamp_ns: int, seq: int, x: float, y: float, yaw: float, v: float, omega: float
-    ) -> Any:
+    def odometry(self, stamp_ns: int, seq: int, x: float, y: float, yaw: float, v: float, omega: float) -> Any:
         t = self._t
         quat = np.array([0.0, 0.0, np.sin(yaw / 2.0), np.cos(yaw / 2.0)])
         pose = t["geometry_msgs/msg/Pose"](

@@ -6,9 +6,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 
-def ou_process(
-    n: int, dt: float, mean: float, std: float, timescale: float, rng: np.random.Generator
-) -> np.ndarray:
+def ou_process(n: int, dt: float, mean: float, std: float, timescale: float, rng: np.random.Generator) -> np.ndarray:
     """An Ornstein-Uhlenbeck process on a uniform grid of ``n`` steps of ``dt`` seconds.
 
     Stationary from the first sample (it starts drawn from the stationary distribution), with

@@ -116,9 +116,7 @@ def _lag(command: np.ndarray, dt: float, time_constant: float) -> np.ndarray:
     return lfilter([1.0 - a], [1.0, -a], command, zi=[a * command[0]])[0]
 
 
-def drive(
-    duration: float, dt: float, rng: np.random.Generator, profile: DriveProfile = DriveProfile()
-) -> Trajectory:
+def drive(duration: float, dt: float, rng: np.random.Generator, profile: DriveProfile = DriveProfile()) -> Trajectory:
     """Simulate a drive starting at the origin, facing +x (the reference map frame)."""
     v_cmd, w_cmd, kind = plan_commands(duration, dt, rng, profile)
     v = _lag(v_cmd, dt, profile.time_constant_s)

@@ -44,9 +44,7 @@ def sample_times(traj: Trajectory, rate_hz: float, rng: np.random.Generator) -> 
     return np.arange(start, traj.t[-1], period)
 
 
-def imu(
-    traj: Trajectory, times: np.ndarray, s: SensorSettings, rng: np.random.Generator
-) -> dict[str, np.ndarray]:
+def imu(traj: Trajectory, times: np.ndarray, s: SensorSettings, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Orientation (x, y, z, w), angular velocity and linear acceleration in the body frame."""
     n = times.size
     dt = 1.0 / s.imu_rate_hz
@@ -60,11 +58,7 @@ def imu(
     gyro = np.column_stack([np.gradient(roll, dt), np.gradient(pitch, dt), omega])
     gyro += rng.normal(0.0, s.gyro_bias_std, 3) + rng.normal(0.0, s.gyro_noise, (n, 3))
     motion = np.column_stack([np.interp(times, traj.t, traj.accel), v * omega, np.zeros(n)])
-    gravity = (
-        Rotation.from_euler("ZYX", np.column_stack([np.zeros(n), pitch, roll]))
-        .inv()
-        .apply([0.0, 0.0, GRAVITY])
-    )
+    gravity = Rotation.from_euler("ZYX", np.column_stack([np.zeros(n), pitch, roll])).inv().apply([0.0, 0.0, GRAVITY])
     accel = motion + gravity + rng.normal(0.0, s.accel_bias_std, 3) + rng.normal(0.0, s.accel_noise, (n, 3))
     return {
         "stamp": times,

@@ -129,15 +129,11 @@ class SyntheticSequence:
         names = list(joints.values())
         traj = self.trajectory
         positions = np.stack([np.interp(self.joint_times, traj.t, self.wheels[w]) for w in joints])
-        velocities = (
-            np.gradient(positions, self.joint_times, axis=1) if self.joint_times.size > 1 else positions * 0
-        )
+        velocities = np.gradient(positions, self.joint_times, axis=1) if self.joint_times.size > 1 else positions * 0
         stamps = self.ns(self.joint_times)
         logs = stamps + self._delays(stamps.size, rng)
         for i in range(stamps.size):
-            yield Record(
-                int(logs[i]), "wheels", i, int(stamps[i]), (names, positions[:, i], velocities[:, i])
-            )
+            yield Record(int(logs[i]), "wheels", i, int(stamps[i]), (names, positions[:, i], velocities[:, i]))
 
     def _odom_records(self, rng: np.random.Generator) -> Iterator[Record]:
         o = self.odom

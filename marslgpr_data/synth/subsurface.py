@@ -56,16 +56,12 @@ class Subsurface:
     rebar_offset: np.ndarray  # (2,) grid origin of the rebar lines, metres
 
     @classmethod
-    def generate(
-        cls, site: Site, bounds: tuple[float, float, float, float], rng: np.random.Generator
-    ) -> Subsurface:
+    def generate(cls, site: Site, bounds: tuple[float, float, float, float], rng: np.random.Generator) -> Subsurface:
         xmin, ymin, xmax, ymax = bounds
         interfaces = tuple(
             DepthField.random(i.depth_m * rng.uniform(0.85, 1.15), i.relief_m, rng) for i in site.interfaces
         )
-        permittivities = np.array(
-            [site.permittivity] + [i.permittivity_below for i in site.interfaces], dtype=float
-        )
+        permittivities = np.array([site.permittivity] + [i.permittivity_below for i in site.interfaces], dtype=float)
         area = (xmax - xmin) * (ymax - ymin)
         count = int(rng.poisson(site.scatterer_density * area))
         xyz = np.column_stack(
