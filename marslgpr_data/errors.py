@@ -26,3 +26,7 @@ class ConfigError(MarsLGPRError):
 
 class DataError(MarsLGPRError):
     """Input data (a bag, a pose file, a manifest) is unreadable or inconsistent."""
+
+
+class OutputError(MarsLGPRError):
+    """The output cannot be written (disk full, no permission); nothing partial is kept."""

@@ -77,3 +77,25 @@ def test_synth_writes_and_summarises(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert name in printed and "wash" in printed
     assert (out / "manifest.json").is_file()
     assert not [p for p in out.rglob(".*")], "no staging files may remain"
+
+
+def test_a_failure_mid_run_leaves_no_half_written_sequence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from marslgpr_data.errors import OutputError
+    from marslgpr_data.synth import SynthConfig, generate, synthesize
+
+    calls = {"n": 0}
+    real = generate.write_truth
+
+    def fail_on_second(sequence, path):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(28, "No space left on device")
+        real(sequence, path)
+
+    monkeypatch.setattr(generate, "write_truth", fail_on_second)
+    out = tmp_path / "out"
+    with pytest.raises(OutputError, match="No space left on device"):
+        synthesize(out, sequences=2, config=SynthConfig(duration_s=5.0))
+    left = sorted(p.name for p in out.iterdir())
+    assert len(left) == 1 and not left[0].startswith(".")  # the first, complete sequence only
+    assert not (out / "manifest.json").exists()

@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import __version__
 from ..bags import BagFormat
-from ..errors import UsageError
+from ..errors import OutputError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
 from .sequence import SynthConfig, simulate
@@ -151,7 +151,7 @@ def synthesize(
             start_ns = int(plan.start.timestamp()) * 1_000_000_000
             seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
             staging = out_dir / f".{plan.name}.partial"
-            progress = on_sequence(plan, sum(seq.message_counts().values()) * 1) if on_sequence else None
+            progress = on_sequence(plan, sum(seq.message_counts().values())) if on_sequence else None
             write_bags(seq, staging, fmts, topics, progress)
             write_reference(seq, staging / topics.reference_path(plan.name))
             write_truth(seq, staging / f"{plan.name}_truth.npz")
@@ -195,10 +195,16 @@ def synthesize(
         tmp = out_dir / f".{MANIFEST_NAME}.partial"
         tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
         os.replace(tmp, out_dir / MANIFEST_NAME)
-    except BaseException:
+    except BaseException as exc:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
         if created and not any(out_dir.iterdir()):
             out_dir.rmdir()
+        if isinstance(exc, OSError):
+            where = exc.filename or staging or out_dir
+            raise OutputError(
+                f"{where}: cannot write ({exc.strerror or exc}); the unfinished sequence was removed, "
+                f"free space or pick another directory and run synth again into an empty one"
+            ) from exc
         raise
     return manifest
