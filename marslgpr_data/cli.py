@@ -7,9 +7,11 @@ usage error), never a traceback.
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.console import Console
@@ -17,7 +19,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from . import __version__
-from .errors import MarsLGPRError
+from .errors import MarsLGPRError, UsageError
 
 stderr = Console(stderr=True)
 FORMAT_CHOICES = ("ros1", "ros2-mcap", "ros2-sqlite", "all")
@@ -95,22 +97,193 @@ def synth(out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, 
     Console().print(table)
 
 
+@app.command()
+@click.argument("src", type=click.Path(path_type=Path))
+@click.argument("dest", type=click.Path(path_type=Path))
+@click.option(
+    "--topics",
+    "topics_file",
+    type=click.Path(path_type=Path),
+    help="Topic-role TOML file (default: the shipped MarsLGPR one).",
+)
+@click.option(
+    "--sequences", "names", multiple=True, help="Only these sequences (repeat the option or separate by commas)."
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["ros2-sqlite", "ros1", "ros2-mcap", "mcap"]),
+    help="Read this format when a sequence has several (default: first of ros2-sqlite, ros1, ros2-mcap, mcap).",
+)
+@click.option("--workers", default=1, show_default=True, help="Sequences converted in parallel, one process each.")
+@click.option(
+    "--scheduler", metavar="ADDRESS", help="Run one task per sequence on this Dask scheduler (tcp://HOST:PORT) instead."
+)
+@click.option("--overwrite", is_flag=True, help="Convert again even if an up-to-date output exists.")
+@click.option(
+    "--keep-raw/--no-keep-raw",
+    default=True,
+    show_default=True,
+    help="Store every raw GPR trace beside the cleaned ones.",
+)
+def convert(
+    src: Path,
+    dest: Path,
+    topics_file: Path | None,
+    names: tuple[str, ...],
+    fmt: str | None,
+    workers: int,
+    scheduler: str | None,
+    overwrite: bool,
+    keep_raw: bool,
+) -> None:
+    """Convert raw bags under SRC into one verified HDF5 file per sequence in DEST.
+
+    SRC is one sequence (a bag, a ROS2 bag directory, or a directory named after the
+    sequence) or a directory of sequences. GPR traces are split, cleaned (+-50 mV) and
+    stacked; wheels, IMU and odometry are extracted; the reference poses are aligned onto every
+    GPR stamp. Up-to-date outputs are skipped. One failing sequence does not stop the others.
+    """
+    from .convert import ConvertParams
+    from .convert import convert as run_convert
+
+    if scheduler is not None and workers != 1:
+        raise UsageError("give either --workers or --scheduler, not both")
+    sequences = [n.strip() for item in names for n in item.split(",") if n.strip()]
+    progress = _progress()
+    tasks: dict[str, Any] = {}
+    overall: list[Any] = []
+
+    def on_progress(name: str, done: int, total: int) -> None:
+        if name not in tasks:
+            tasks[name] = _task_id(progress, name, total)
+        progress.update(tasks[name], completed=done, total=total)
+
+    def on_plan(jobs: list[Any]) -> None:
+        overall.append(_task_id(progress, "all sequences", len(jobs), unit="sequences"))
+
+    def on_result(result: Any) -> None:
+        progress.advance(overall[0], 1)
+        if result.name in tasks:
+            progress.update(tasks[result.name], completed=progress.tasks[tasks[result.name]].total)
+
+    try:
+        results = run_convert(
+            src,
+            dest,
+            topics=topics_file,
+            params=ConvertParams(keep_raw=keep_raw),
+            sequences=sequences or None,
+            fmt=fmt,
+            workers=workers,
+            scheduler=scheduler,
+            overwrite=overwrite,
+            on_progress=on_progress,
+            on_result=on_result,
+            on_plan=on_plan,
+        )
+    finally:
+        progress.stop()
+    table = Table(title=f"{dest}")
+    for column in ("sequence", "status", "traces", "masked", "seconds", "note"):
+        table.add_column(column)
+    for r in results:
+        note = r.message if r.status != "converted" else "; ".join(r.warnings)
+        table.add_row(
+            r.name,
+            r.status,
+            str(r.counts.get("gpr_traces", "")),
+            str(r.counts.get("aligned_masked", "")),
+            f"{r.seconds:.1f}",
+            note,
+        )
+    Console().print(table)
+    failed = [r for r in results if r.status == "failed"]
+    for r in failed:
+        stderr.print(f"error: {r.message}", markup=False, highlight=False, soft_wrap=True)
+    if failed:
+        raise click.exceptions.Exit(1)
+
+
+@app.command()
+@click.argument("file", type=click.Path(path_type=Path))
+def info(file: Path) -> None:
+    """Show what a converted sequence FILE.h5 holds: streams, rates, span, coverage, provenance."""
+    from .h5.info import summarize
+
+    summary = summarize(file)
+    console = Console()
+    attrs = summary.attrs
+    console.print(
+        f"[bold]{summary.sequence}[/bold]  {file}  (format {attrs.get('format_version')}, "
+        f"toolkit {attrs.get('toolkit_version')}, {attrs.get('created')})"
+    )
+    table = Table()
+    for column in ("stream", "count", "rate Hz", "start", "span s"):
+        table.add_column(column)
+    for s in summary.streams:
+        table.add_row(s.name, str(s.count), f"{s.rate_hz:.2f}", f"{s.start:.3f}", f"{s.end - s.start:.1f}")
+    console.print(table)
+    counts = attrs.get("counts", {})
+    console.print(
+        f"reference covers {summary.coverage:.1%} of GPR traces; "
+        f"raw traces {'kept' if summary.keeps_raw else 'not kept'}"
+    )
+    console.print("counts: " + ", ".join(f"{k}={v}" for k, v in counts.items()))
+    for w in attrs.get("warnings", []):
+        console.print(f"warning: {w}", markup=False)
+    console.print(f"converted from {attrs.get('source_format')}:")
+    for source in attrs.get("sources", []):
+        console.print(f"  {source['path']}  {source['size']:,} bytes  sha256 {source.get('sha256', '?')}", markup=False)
+    console.print("parameters: " + json.dumps(attrs.get("parameters", {})), markup=False)
+
+
+@app.command()
+@click.argument("dest", type=click.Path(path_type=Path))
+@click.option(
+    "--checksums", is_flag=True, help="Also recompute the sha256 of every source still present (slow on large bags)."
+)
+def validate(dest: Path, checksums: bool) -> None:
+    """Re-check every converted file in DEST (or one FILE.h5): schema, checksums, stamps, sources."""
+    from .h5.validate import validate_file
+
+    if not dest.exists():
+        raise UsageError(f"{dest}: no such file or directory")
+    files = [dest] if dest.is_file() else sorted(dest.glob("*.h5"))
+    if not files:
+        raise UsageError(f"{dest}: no .h5 files to validate")
+    bad = 0
+    for path in files:
+        problems = validate_file(path, deep=checksums)
+        bad += bool(problems)
+        click.echo(f"{'ok     ' if not problems else 'INVALID'} {path}")
+        for problem in problems:
+            click.echo(f"        {problem}")
+    click.echo(f"{len(files) - bad} valid, {bad} invalid")
+    if bad:
+        raise click.exceptions.Exit(1)
+
+
 def _progress() -> Progress:
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("messages"),
+        TextColumn("{task.fields[unit]}"),
         TimeElapsedColumn(),
         console=stderr,
     )
 
 
-def _task(progress: Progress, description: str, total: int) -> Callable[[int], None]:
+def _task_id(progress: Progress, description: str, total: int | None, unit: str = "messages") -> Any:
     """Add a bar, starting the display with the first one (so early errors print alone)."""
     if not progress.live.is_started:
         progress.start()
-    task = progress.add_task(description, total=total)
+    return progress.add_task(description, total=total, unit=unit)
+
+
+def _task(progress: Progress, description: str, total: int) -> Callable[[int], None]:
+    task = _task_id(progress, description, total)
     return lambda n: progress.advance(task, n)
 
 

@@ -41,6 +41,8 @@ class TopicMap:
     reference_file: str
     reference_format: str
     source: Path
+    reference_topic: str | None = None
+    """A ``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped`` topic to take the poses from instead."""
 
     def role(self, name: str) -> TopicRole:
         try:
@@ -96,12 +98,17 @@ def load_topics(path: str | Path | None = None) -> TopicMap:
     if not isinstance(joints, dict) or any(not isinstance(joints.get(w), str) for w in WHEEL_JOINTS):
         raise fail(f"role 'wheels' needs joints = {{{', '.join(w + ' = ...' for w in WHEEL_JOINTS)}}}")
     reference = raw.get("reference", {})
-    if not isinstance(reference.get("file"), str) or "{sequence}" not in reference["file"]:
-        raise fail("[reference] needs file = '...{sequence}...'")
+    topic = reference.get("topic")
+    if topic is not None and not isinstance(topic, str):
+        raise fail("[reference] topic must be a string")
+    file = reference.get("file", "{sequence}_poses.txt")
+    if not isinstance(file, str) or "{sequence}" not in file:
+        raise fail("[reference] file must look like '...{sequence}...'")
     return TopicMap(
         name=str(raw.get("name", source.stem)),
         roles=roles,
-        reference_file=reference["file"],
+        reference_file=file,
         reference_format=str(reference.get("format", "tum")),
         source=source,
+        reference_topic=topic,
     )

@@ -16,7 +16,6 @@ complete; ``manifest.json`` is written last. Bad input is refused before anythin
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -30,6 +29,7 @@ import numpy as np
 
 from .. import __version__
 from ..bags import BagFormat
+from ..checksums import sha256
 from ..errors import OutputError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
@@ -81,14 +81,6 @@ def _check_output_dir(out_dir: Path) -> None:
         raise UsageError(f"{out_dir} is a file; give synth a new or empty directory")
     if out_dir.is_dir() and any(out_dir.iterdir()):
         raise UsageError(f"{out_dir} is not empty; give synth a new or empty directory (it never overwrites)")
-
-
-def sha256(path: Path, block: int = 1 << 22) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        while chunk := f.read(block):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def _file_kind(path: Path) -> str:

@@ -1,0 +1,140 @@
+"""GPR cleaning: split multi-trace messages, drop bad traces, average stacked repeats.
+
+Every step is counted. Reason codes of raw traces: ``KEPT``, ``OUT_OF_RANGE`` (a sample beyond
+the bound), ``NOT_FINITE``. Message statuses: ``OK``, ``EMPTY``, ``WRONG_LENGTH``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ConvertParams
+
+KEPT, OUT_OF_RANGE, NOT_FINITE = 0, 1, 2
+OK, EMPTY, WRONG_LENGTH = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class GPRResult:
+    stamps: np.ndarray
+    traces: np.ndarray
+    stack_count: np.ndarray
+    raw_stamps: np.ndarray
+    raw_traces: np.ndarray
+    raw_reason: np.ndarray
+    raw_stack: np.ndarray
+    raw_message: np.ndarray
+    message_stamps: np.ndarray
+    message_n_traces: np.ndarray
+    message_status: np.ndarray
+    counts: dict[str, int]
+
+
+def split_messages(
+    stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Raw traces from messages: (stamps, traces, message index, per-message n, status).
+
+    A message of ``n * samples`` values holds n traces interleaved: trace j is ``data[j::n]``.
+    It is stamped at receipt of its last trace, so trace j gets ``stamp - (n - 1 - j) * period``.
+    """
+    samples = params.gpr_samples
+    sizes = np.array([p.size for p in payloads], dtype=np.int64)
+    n = np.where(sizes % samples == 0, sizes // samples, 0)
+    status = np.full(sizes.size, OK, dtype=np.uint8)
+    status[sizes == 0] = EMPTY
+    status[(sizes % samples != 0)] = WRONG_LENGTH
+    if n.sum() == 0:
+        return np.empty(0), np.empty((0, samples), np.float32), np.empty(0, np.int64), n, status
+    blocks = [np.asarray(p, dtype=np.float32).reshape(samples, k).T for p, k in zip(payloads, n, strict=True) if k]
+    traces = np.concatenate(blocks)
+    message = np.repeat(np.arange(sizes.size), n)
+    position = np.arange(traces.shape[0]) - np.repeat(np.cumsum(n) - n, n)
+    back = (np.repeat(n, n) - 1 - position) * params.gpr_period_s
+    return stamps[message] - back, traces, message, n.astype(np.int64), status
+
+
+def reasons(traces: np.ndarray, bound: float) -> np.ndarray:
+    """Why each raw trace is dropped (``KEPT`` if it is not)."""
+    reason = np.full(traces.shape[0], KEPT, dtype=np.uint8)
+    with np.errstate(invalid="ignore"):
+        reason[(np.abs(traces) > bound).any(axis=1)] = OUT_OF_RANGE
+    reason[~np.isfinite(traces).all(axis=1)] = NOT_FINITE
+    return reason
+
+
+def stack_groups(stamps: np.ndarray, stack: int, max_gap: float) -> np.ndarray:
+    """Group consecutive raw traces into stacks of ``stack``; a gap starts a new stack."""
+    group = np.empty(stamps.size, dtype=np.int64)
+    current, members = -1, stack
+    previous = -np.inf
+    for k, t in enumerate(stamps):
+        if members == stack or t - previous > max_gap:
+            current, members = current + 1, 0
+        group[k] = current
+        members += 1
+        previous = t
+    return group
+
+
+def stack_traces(
+    stamps: np.ndarray, traces: np.ndarray, keep: np.ndarray, group: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Average the kept members of each group: (stamps, traces, member count, raw -> stack row).
+
+    A group that lost members averages what is left; a group left empty is dropped.
+    """
+    kept_group = group[keep]
+    if kept_group.size == 0:
+        return np.empty(0), np.empty((0, traces.shape[1]), np.float32), np.empty(0, np.uint8), np.full(group.size, -1)
+    labels, row_of_kept, counts = np.unique(kept_group, return_inverse=True, return_counts=True)
+    sums = np.zeros((labels.size, traces.shape[1]))
+    np.add.at(sums, row_of_kept, traces[keep].astype(np.float64))
+    stamp_sums = np.bincount(row_of_kept, weights=stamps[keep], minlength=labels.size)
+    raw_stack = np.full(group.size, -1, dtype=np.int64)
+    raw_stack[keep] = row_of_kept
+    return (
+        stamp_sums / counts,
+        (sums / counts[:, None]).astype(np.float32),
+        counts.astype(np.uint8),
+        raw_stack,
+    )
+
+
+def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertParams) -> GPRResult:
+    """The whole GPR step on one sequence's messages (already in stamp order)."""
+    raw_stamps, raw, message, n, status = split_messages(stamps, payloads, params)
+    reason = reasons(raw, params.gpr_bound_mv)
+    keep = reason == KEPT
+    group = stack_groups(raw_stamps, params.stack, params.stack_gap_factor * params.gpr_period_s)
+    stack_stamps, stacked, count, raw_stack = stack_traces(raw_stamps, raw, keep, group)
+    groups_total = int(group.max()) + 1 if group.size else 0
+    counts = {
+        "gpr_messages": int(stamps.size),
+        "gpr_empty_messages": int((status == EMPTY).sum()),
+        "gpr_wrong_length_messages": int((status == WRONG_LENGTH).sum()),
+        "gpr_multi_trace_messages": int((n > 1).sum()),
+        "gpr_split_traces": int(n[n > 1].sum()),
+        "gpr_raw_traces": int(raw.shape[0]),
+        "gpr_out_of_range_traces": int((reason == OUT_OF_RANGE).sum()),
+        "gpr_not_finite_traces": int((reason == NOT_FINITE).sum()),
+        "gpr_traces": int(stacked.shape[0]),
+        "gpr_partial_stacks": int((count < params.stack).sum()),
+        "gpr_dropped_stacks": groups_total - int(stacked.shape[0]),
+    }
+    return GPRResult(
+        stamps=stack_stamps,
+        traces=stacked,
+        stack_count=count,
+        raw_stamps=raw_stamps,
+        raw_traces=raw,
+        raw_reason=reason,
+        raw_stack=raw_stack,
+        raw_message=message,
+        message_stamps=stamps,
+        message_n_traces=n.astype(np.int32),
+        message_status=status,
+        counts=counts,
+    )

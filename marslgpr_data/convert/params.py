@@ -1,0 +1,36 @@
+"""Conversion parameters: every number that shapes the output, recorded in each file."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from ..platform import HUSKY, Platform
+
+
+@dataclass(frozen=True)
+class ConvertParams:
+    gpr_bound_mv: float = 50.0
+    """A raw trace with any sample beyond +-this (or not finite) is dropped (the paper's +-50 mV)."""
+    stack: int = 3
+    """Consecutive raw traces averaged into one (the paper's stacks of three)."""
+    gpr_samples: int = 200
+    gpr_period_s: float = 0.2
+    """Trigger period of the GPR: spaces the traces of a multi-trace message back in time."""
+    stack_gap_factor: float = 1.5
+    """A stack never spans a gap longer than this many trigger periods."""
+    max_reference_gap_s: float = 1.0
+    """GPR stamps inside a longer gap of the reference poses are masked, like those outside it."""
+    keep_raw: bool = True
+    platform: Platform = field(default_factory=lambda: HUSKY)
+
+    def __post_init__(self) -> None:
+        if self.stack < 1:
+            raise ValueError("stack must be at least 1")
+        if not self.gpr_bound_mv > 0:
+            raise ValueError("gpr_bound_mv must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["platform"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["platform"].items()}
+        return out

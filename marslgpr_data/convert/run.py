@@ -1,0 +1,206 @@
+"""Convert many sequences: skip what is up to date, run the rest in processes or on Dask.
+
+``convert`` is the library function behind ``marslgpr-data convert``. One failing sequence
+never stops the others: its error is returned in its result and nothing of it is written.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+from ..errors import MarsLGPRError, UsageError
+from ..h5.schema import FORMAT_VERSION
+from ..h5.validate import validate_file
+from ..topics import TopicMap, load_topics
+from .params import ConvertParams
+from .sequence import ConvertJob, ConvertResult, convert_sequence, fingerprint, source_files
+from .sources import FORMAT_PREFERENCE, find_sequences
+
+OnProgress = Callable[[str, int, int], None]
+"""(sequence, messages read, messages in total)."""
+OnResult = Callable[[ConvertResult], None]
+OnPlan = Callable[[list[ConvertJob]], None]
+
+
+def is_up_to_date(job: ConvertJob) -> bool:
+    """The output exists, is valid, and was made from the same sources, parameters, format."""
+    if not job.output.is_file():
+        return False
+    import h5py
+
+    try:
+        with h5py.File(job.output, "r") as f:
+            attrs = dict(f.attrs)
+    except OSError:
+        return False
+    if attrs.get("format_version") != FORMAT_VERSION:
+        return False
+    try:
+        recorded_sources = json.loads(attrs["sources"])
+        recorded_params = json.loads(attrs["parameters"])
+    except (KeyError, TypeError, json.JSONDecodeError):
+        return False
+    current = fingerprint(source_files(job))
+    same_sources = [{k: s[k] for k in ("path", "size", "mtime_ns")} for s in recorded_sources] == current
+    same_params = recorded_params == json.loads(json.dumps(job.params.to_dict()))
+    if not (same_sources and same_params and attrs.get("source_format") == job.bag.format):
+        return False
+    return not validate_file(job.output, check_sources=False)
+
+
+def plan_jobs(
+    src: Path,
+    dest: Path,
+    *,
+    topics: TopicMap,
+    params: ConvertParams,
+    sequences: Sequence[str] | None = None,
+    fmt: str | None = None,
+) -> list[ConvertJob]:
+    if fmt is not None and fmt not in FORMAT_PREFERENCE:
+        raise UsageError(f"unknown --format {fmt!r}; choose from {', '.join(FORMAT_PREFERENCE)}")
+    found = find_sequences(src, topics, list(sequences) if sequences else None)
+    chosen = [seq for seq in found if fmt is None or fmt in seq.bags] if not sequences else found
+    if not chosen:
+        raise UsageError(f"{src}: no sequence has a {fmt} bag")
+    return [
+        ConvertJob(seq.name, seq.pick(fmt), seq.pose_file, dest / f"{seq.name}.h5", params, topics, topics.name)
+        for seq in chosen
+    ]
+
+
+def _check_destination(dest: Path) -> None:
+    if dest.exists() and not dest.is_dir():
+        raise UsageError(f"{dest}: is a file; give convert a directory to write the HDF5 files into")
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+        probe = dest / ".marslgpr-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"{dest}: cannot write here ({exc.strerror or exc}); pick a writable destination") from None
+
+
+def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
+    """Worker entry point: never raises for bad input, returns a failed result instead."""
+    start = time.perf_counter()
+
+    def report(done: int, total: int) -> None:
+        if progress is not None:
+            progress.put((job.name, done, total))
+
+    try:
+        return convert_sequence(job, report)
+    except MarsLGPRError as exc:
+        return ConvertResult(job.name, "failed", job.output, message=str(exc), seconds=time.perf_counter() - start)
+
+
+def _drain(updates: Any, on_progress: OnProgress | None, stop: threading.Event) -> None:
+    while not stop.is_set() or not updates.empty():
+        try:
+            name, done, total = updates.get(timeout=0.1)
+        except (queue.Empty, EOFError, OSError):
+            continue
+        if on_progress is not None:
+            on_progress(name, done, total)
+
+
+def convert(
+    src: str | Path,
+    dest: str | Path,
+    *,
+    topics: TopicMap | str | Path | None = None,
+    params: ConvertParams | None = None,
+    sequences: Sequence[str] | None = None,
+    fmt: str | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
+    overwrite: bool = False,
+    on_progress: OnProgress | None = None,
+    on_result: OnResult | None = None,
+    on_plan: OnPlan | None = None,
+) -> list[ConvertResult]:
+    """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each."""
+    src, dest = Path(src), Path(dest)
+    topic_map = topics if isinstance(topics, TopicMap) else load_topics(topics)
+    params = params or ConvertParams()
+    if workers < 1:
+        raise UsageError(f"--workers must be at least 1, not {workers}")
+    jobs = plan_jobs(src, dest, topics=topic_map, params=params, sequences=sequences, fmt=fmt)
+    _check_destination(dest)
+    if on_plan is not None:
+        on_plan(jobs)
+    results: list[ConvertResult] = []
+
+    def finish(result: ConvertResult) -> None:
+        results.append(result)
+        if on_result is not None:
+            on_result(result)
+
+    todo = []
+    for job in jobs:
+        if not overwrite and is_up_to_date(job):
+            finish(ConvertResult(job.name, "skipped", job.output, message="up to date"))
+        else:
+            todo.append(job)
+    if scheduler is not None:
+        _run_on_dask(todo, scheduler, finish)
+    elif workers == 1 or len(todo) <= 1:
+        for job in todo:
+            finish(_run_one(job, _Direct(on_progress)))
+    else:
+        _run_in_processes(todo, workers, on_progress, finish)
+    order = {job.name: i for i, job in enumerate(jobs)}
+    return sorted(results, key=lambda r: order[r.name])
+
+
+class _Direct:
+    """Progress sink for in-process conversion: calls straight through."""
+
+    def __init__(self, on_progress: OnProgress | None) -> None:
+        self.on_progress = on_progress
+
+    def put(self, update: tuple[str, int, int]) -> None:
+        if self.on_progress is not None:
+            self.on_progress(*update)
+
+
+def _run_in_processes(jobs: list[ConvertJob], workers: int, on_progress: OnProgress | None, finish: OnResult) -> None:
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        updates = manager.Queue()
+        stop = threading.Event()
+        drainer = threading.Thread(target=_drain, args=(updates, on_progress, stop), daemon=True)
+        drainer.start()
+        futures: dict[Future[ConvertResult], ConvertJob] = {pool.submit(_run_one, job, updates): job for job in jobs}
+        try:
+            for future in as_completed(futures):
+                finish(future.result())
+        finally:
+            stop.set()
+            drainer.join()
+
+
+def _run_on_dask(jobs: list[ConvertJob], address: str, finish: OnResult) -> None:
+    """One task per sequence on an existing Dask cluster; tasks get paths, not data."""
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise UsageError("--scheduler needs Dask: pip install 'marslgpr-data[dask]'") from None
+    try:
+        client = Client(address, timeout="10s")
+    except OSError as exc:
+        raise UsageError(f"cannot reach the Dask scheduler at {address} ({exc}); is it running?") from None
+    with client:
+        futures = [client.submit(_run_one, job, key=f"convert-{job.name}", pure=False) for job in jobs]
+        for future in dask_completed(futures):
+            finish(future.result())

@@ -1,0 +1,265 @@
+"""Layout of the per-sequence HDF5 file. This module is the only code that knows it.
+
+Every dataset is declared once in ``SCHEMA`` with its dtype, trailing shape, units and meaning;
+``write_sequence`` refuses arrays that do not match, and ``docs/format.md`` documents the same
+table (a test keeps the two in step). Datasets are chunked, gzip-compressed (the filter every
+HDF5 reader has) with byte shuffling, and carry fletcher32 checksums, so a flipped byte is
+caught on read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..errors import DataError
+
+FORMAT_VERSION = 1
+STAMP = "seconds since the Unix epoch (sensor header stamps)"
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    dtype: str
+    tail: tuple[int, ...]
+    """Shape after the first (row) axis."""
+    units: str
+    description: str
+    stamps: str | None = None
+    """The group's stamps dataset the rows align with (None: the dataset is itself stamps)."""
+    optional: bool = False
+
+
+def _stamps(group: str, what: str) -> tuple[str, DatasetSpec]:
+    return f"{group}/stamps", DatasetSpec("float64", (), "s", f"{what}; {STAMP}, increasing")
+
+
+SCHEMA: dict[str, DatasetSpec] = dict(
+    [
+        _stamps("gpr", "time of each stacked trace: the mean stamp of its kept members"),
+        ("gpr/traces", DatasetSpec("float32", (200,), "mV", "cleaned, stacked traces", "gpr/stamps")),
+        ("gpr/stack_count", DatasetSpec("uint8", (), "1", "raw traces averaged into each trace", "gpr/stamps")),
+        _stamps("gpr/raw", "time of each raw trace (split traces of one message are spread back by the period)"),
+        (
+            "gpr/raw/traces",
+            DatasetSpec(
+                "float32",
+                (200,),
+                "mV",
+                "every raw trace as recorded (absent with --no-keep-raw)",
+                "gpr/raw/stamps",
+                True,
+            ),
+        ),
+        ("gpr/raw/reason", DatasetSpec("uint8", (), "code", "0 kept, 1 out of range, 2 not finite", "gpr/raw/stamps")),
+        (
+            "gpr/raw/stack",
+            DatasetSpec("int64", (), "index", "row of gpr/traces it went into, -1 if dropped", "gpr/raw/stamps"),
+        ),
+        ("gpr/raw/message", DatasetSpec("int64", (), "index", "row of gpr/messages it came from", "gpr/raw/stamps")),
+        _stamps("gpr/messages", "header stamp of every GPR message, sorted"),
+        ("gpr/messages/n_traces", DatasetSpec("int32", (), "1", "traces the message carried", "gpr/messages/stamps")),
+        (
+            "gpr/messages/status",
+            DatasetSpec("uint8", (), "code", "0 ok, 1 empty, 2 wrong length", "gpr/messages/stamps"),
+        ),
+        _stamps("imu", "IMU sample time, duplicates removed"),
+        (
+            "imu/orientation",
+            DatasetSpec("float64", (4,), "quaternion x y z w", "fused orientation, IMU frame", "imu/stamps"),
+        ),
+        ("imu/yaw", DatasetSpec("float64", (), "rad", "yaw of the orientation, unwrapped", "imu/stamps")),
+        ("imu/angular_velocity", DatasetSpec("float64", (3,), "rad/s", "gyroscope, IMU frame", "imu/stamps")),
+        ("imu/linear_acceleration", DatasetSpec("float64", (3,), "m/s^2", "accelerometer, IMU frame", "imu/stamps")),
+        _stamps("wheels", "wheel joint sample time"),
+        (
+            "wheels/position",
+            DatasetSpec(
+                "float64",
+                (4,),
+                "rad or ticks",
+                "raw encoder values: front_left, rear_left, front_right, rear_right",
+                "wheels/stamps",
+            ),
+        ),
+        (
+            "wheels/distance",
+            DatasetSpec(
+                "float64", (2,), "m", "left, right side distance (front/rear mean) since start", "wheels/stamps"
+            ),
+        ),
+        ("wheels/linear_velocity", DatasetSpec("float64", (), "m/s", "(v_r + v_l) / 2, body x", "wheels/stamps")),
+        ("wheels/angular_velocity", DatasetSpec("float64", (), "rad/s", "(v_r - v_l) / W, body z", "wheels/stamps")),
+        _stamps("odom", "wheel odometry (husky_velocity_controller) time"),
+        ("odom/position", DatasetSpec("float64", (3,), "m", "dead-reckoned position, odom frame", "odom/stamps")),
+        ("odom/yaw", DatasetSpec("float64", (), "rad", "dead-reckoned yaw, odom frame, unwrapped", "odom/stamps")),
+        ("odom/linear_velocity", DatasetSpec("float64", (), "m/s", "twist linear x, body frame", "odom/stamps")),
+        ("odom/angular_velocity", DatasetSpec("float64", (), "rad/s", "twist angular z, body frame", "odom/stamps")),
+        _stamps("reference", "reference pose time, as given"),
+        ("reference/position", DatasetSpec("float64", (3,), "m", "base_link position, map frame", "reference/stamps")),
+        (
+            "reference/orientation",
+            DatasetSpec("float64", (4,), "quaternion x y z w", "base_link orientation, map frame", "reference/stamps"),
+        ),
+        (
+            "aligned/valid",
+            DatasetSpec("bool", (), "1", "the reference covers this GPR stamp (never extrapolated)", "gpr/stamps"),
+        ),
+        (
+            "aligned/position",
+            DatasetSpec(
+                "float64", (3,), "m", "reference position at each GPR stamp (linear); NaN if not valid", "gpr/stamps"
+            ),
+        ),
+        (
+            "aligned/orientation",
+            DatasetSpec(
+                "float64",
+                (4,),
+                "quaternion x y z w",
+                "reference orientation at each GPR stamp (SLERP); NaN if not valid",
+                "gpr/stamps",
+            ),
+        ),
+        (
+            "aligned/yaw",
+            DatasetSpec("float64", (), "rad", "yaw of aligned/orientation, unwrapped; NaN if not valid", "gpr/stamps"),
+        ),
+        (
+            "aligned/displacement",
+            DatasetSpec(
+                "float64",
+                (),
+                "m",
+                "signed along-track displacement from the previous GPR stamp (body x); "
+                "NaN at the first and where either end is not valid",
+                "gpr/stamps",
+            ),
+        ),
+        (
+            "aligned/wheel_distance",
+            DatasetSpec(
+                "float64",
+                (),
+                "m",
+                "encoder along-track distance at each GPR stamp (linear); NaN outside the wheel data",
+                "gpr/stamps",
+            ),
+        ),
+    ]
+)
+
+GROUPS = sorted({name.rsplit("/", 1)[0] for name in SCHEMA})
+
+
+def _check(name: str, array: np.ndarray) -> np.ndarray:
+    spec = SCHEMA[name]
+    array = np.asarray(array)
+    if array.ndim != 1 + len(spec.tail) or array.shape[1:] != spec.tail:
+        raise ValueError(f"{name}: shape {array.shape} does not match (N, {', '.join(map(str, spec.tail))})")
+    return array.astype(spec.dtype, copy=False)
+
+
+def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
+    """Write one sequence file at ``path`` (the caller writes to a temporary name and renames)."""
+    missing = [n for n, s in SCHEMA.items() if n not in arrays and not s.optional]
+    unknown = [n for n in arrays if n not in SCHEMA]
+    if missing or unknown:
+        raise ValueError(f"arrays do not match the schema: missing {missing}, unknown {unknown}")
+    with h5py.File(path, "w", libver="v110") as f:
+        for key, value in attrs.items():
+            f.attrs[key] = value if isinstance(value, str | int | float | bool | np.generic) else json.dumps(value)
+        f.attrs["format_version"] = FORMAT_VERSION
+        for name, spec in SCHEMA.items():
+            if name not in arrays:
+                continue
+            data = _check(name, arrays[name])
+            rows = max(1, min(len(data), max(1, (1 << 18) // max(1, data.itemsize * int(np.prod(spec.tail or (1,)))))))
+            dataset = f.create_dataset(
+                name,
+                data=data,
+                maxshape=(None, *spec.tail),
+                chunks=(rows, *spec.tail),
+                compression="gzip",
+                compression_opts=4,
+                shuffle=True,
+                fletcher32=True,
+            )
+            dataset.attrs["units"] = spec.units
+            dataset.attrs["description"] = spec.description
+        f.flush()
+        os.fsync(f.id.get_vfd_handle())
+
+
+class SequenceFile:
+    """Read access to one converted sequence; arrays are read on demand."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._file = h5py.File(self.path, "r")
+        except FileNotFoundError:
+            raise DataError(f"{self.path}: no such file") from None
+        except OSError as exc:
+            raise DataError(f"{self.path}: not a readable HDF5 file ({exc}); convert the sequence again") from None
+        version = self._file.attrs.get("format_version")
+        if version != FORMAT_VERSION:
+            self._file.close()
+            raise DataError(
+                f"{self.path}: format version {version!r}, this toolkit reads version {FORMAT_VERSION}; "
+                "re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
+            )
+
+    def __enter__(self) -> SequenceFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._file.close()
+
+    @property
+    def attrs(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in self._file.attrs.items():
+            if isinstance(value, str) and value[:1] in "[{":
+                with contextlib.suppress(json.JSONDecodeError):
+                    value = json.loads(value)
+            out[key] = value.item() if isinstance(value, np.generic) else value
+        return out
+
+    @property
+    def sequence(self) -> str:
+        return str(self._file.attrs["sequence"])
+
+    def has(self, name: str) -> bool:
+        return name in self._file
+
+    def read(self, name: str) -> np.ndarray:
+        if name not in SCHEMA:
+            raise KeyError(f"{name} is not part of the sequence file format")
+        try:
+            return self._file[name][()]
+        except KeyError:
+            raise DataError(f"{self.path}: dataset {name} is missing; convert the sequence again") from None
+        except OSError as exc:
+            raise DataError(f"{self.path}: dataset {name} is corrupt ({exc}); convert the sequence again") from None
+
+    def length(self, name: str) -> int:
+        return int(self._file[name].shape[0]) if name in self._file else 0
+
+    def datasets(self) -> list[str]:
+        return [name for name in SCHEMA if name in self._file]
+
+
+def open_sequence(path: str | Path) -> SequenceFile:
+    return SequenceFile(path)
