@@ -290,7 +290,7 @@ def _task(progress: Progress, description: str, total: int) -> Callable[[int], N
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     try:
-        app.main(args=argv, prog_name="marslgpr-data", standalone_mode=False)
+        code = app.main(args=argv, prog_name="marslgpr-data", standalone_mode=False)
     except MarsLGPRError as exc:
         stderr.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return exc.exit_code
@@ -309,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     except (click.Abort, KeyboardInterrupt):
         stderr.print("interrupted", markup=False)
         return 130
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from typing import Any
 
 from ..errors import MarsLGPRError, UsageError
 from ..h5.schema import FORMAT_VERSION
-from ..h5.validate import validate_file
+from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
 from .params import ConvertParams
 from .sequence import ConvertJob, ConvertResult, convert_sequence, fingerprint, source_files
@@ -53,7 +53,8 @@ def is_up_to_date(job: ConvertJob) -> bool:
     same_params = recorded_params == json.loads(json.dumps(job.params.to_dict()))
     if not (same_sources and same_params and attrs.get("source_format") == job.bag.format):
         return False
-    return not validate_file(job.output, check_sources=False)
+    # The file was fully verified before its .sha256 was written: the same bytes are still valid.
+    return not check_sidecar(job.output)
 
 
 def plan_jobs(

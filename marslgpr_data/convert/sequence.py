@@ -253,7 +253,7 @@ def _write_atomically(output: Path, arrays: dict[str, np.ndarray], attrs: dict[s
     try:
         output.parent.mkdir(parents=True, exist_ok=True)
         write_sequence(tmp, arrays, attrs)
-        problems = validate_file(tmp, check_sources=False, check_sidecar=False)
+        problems = validate_file(tmp, check_sources=False, with_sidecar=False)
         if problems:
             raise OutputError(f"{output}: the written file did not verify ({problems[0]}); check the destination disk")
         write_checksum(tmp, output)

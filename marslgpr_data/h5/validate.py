@@ -28,7 +28,7 @@ def write_checksum(written: Path, final: Path) -> None:
     os.replace(tmp, target)
 
 
-def _check_sidecar(path: Path) -> list[str]:
+def check_sidecar(path: Path) -> list[str]:
     checksum = sidecar(path)
     if not checksum.is_file():
         return [f"{path}: no {checksum.name}: the conversion did not finish; convert it again"]
@@ -54,7 +54,7 @@ def _check_sources(path: Path, sources: list[dict], deep: bool) -> list[str]:
 
 
 def validate_file(
-    path: Path, *, check_sources: bool = True, check_sidecar: bool = True, deep: bool = False
+    path: Path, *, check_sources: bool = True, with_sidecar: bool = True, deep: bool = False
 ) -> list[str]:
     """Problems found in one sequence file (an empty list means it is valid).
 
@@ -65,8 +65,8 @@ def validate_file(
     """
     path = Path(path)
     problems: list[str] = []
-    if check_sidecar:
-        problems += _check_sidecar(path)
+    if with_sidecar:
+        problems += check_sidecar(path)
     try:
         with h5py.File(path, "r") as f:
             version = f.attrs.get("format_version")
