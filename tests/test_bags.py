@@ -12,8 +12,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from marslgpr_data.bags import GPR_TRACE_MSGTYPE, BagFormat
-from marslgpr_data.synth.driver import KIND_EMPTY, KIND_MULTI
 from marslgpr_data.checksums import sha256
+from marslgpr_data.synth.driver import KIND_EMPTY, KIND_MULTI
 from marslgpr_data.topics import load_topics
 
 from .helpers import load_manifest, load_truth

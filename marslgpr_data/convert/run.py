@@ -128,6 +128,7 @@ def convert(
     on_progress: OnProgress | None = None,
     on_result: OnResult | None = None,
     on_plan: OnPlan | None = None,
+    scheduler_timeout_s: float = 10.0,
 ) -> list[ConvertResult]:
     """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each."""
     src, dest = Path(src), Path(dest)
@@ -137,6 +138,7 @@ def convert(
         raise UsageError(f"--workers must be at least 1, not {workers}")
     jobs = plan_jobs(src, dest, topics=topic_map, params=params, sequences=sequences, fmt=fmt)
     _check_destination(dest)
+    client = _connect(scheduler, scheduler_timeout_s) if scheduler is not None else None
     if on_plan is not None:
         on_plan(jobs)
     results: list[ConvertResult] = []
@@ -152,8 +154,9 @@ def convert(
             finish(ConvertResult(job.name, "skipped", job.output, message="up to date"))
         else:
             todo.append(job)
-    if scheduler is not None:
-        _run_on_dask(todo, scheduler, finish)
+    if client is not None:
+        with client:
+            _run_on_dask(client, todo, finish)
     elif workers == 1 or len(todo) <= 1:
         for job in todo:
             finish(_run_one(job, _Direct(on_progress)))
@@ -190,18 +193,21 @@ def _run_in_processes(jobs: list[ConvertJob], workers: int, on_progress: OnProgr
             drainer.join()
 
 
-def _run_on_dask(jobs: list[ConvertJob], address: str, finish: OnResult) -> None:
-    """One task per sequence on an existing Dask cluster; tasks get paths, not data."""
+def _connect(address: str, timeout_s: float) -> Any:
     try:
         from distributed import Client
-        from distributed import as_completed as dask_completed
     except ImportError:
         raise UsageError("--scheduler needs Dask: pip install 'marslgpr-data[dask]'") from None
     try:
-        client = Client(address, timeout="10s")
+        return Client(address, timeout=f"{timeout_s}s")
     except OSError as exc:
         raise UsageError(f"cannot reach the Dask scheduler at {address} ({exc}); is it running?") from None
-    with client:
-        futures = [client.submit(_run_one, job, key=f"convert-{job.name}", pure=False) for job in jobs]
-        for future in dask_completed(futures):
-            finish(future.result())
+
+
+def _run_on_dask(client: Any, jobs: list[ConvertJob], finish: OnResult) -> None:
+    """One task per sequence on an existing Dask cluster; tasks get paths, not data."""
+    from distributed import as_completed as dask_completed
+
+    futures = [client.submit(_run_one, job, key=f"convert-{job.name}", pure=False) for job in jobs]
+    for future in dask_completed(futures):
+        finish(future.result())

@@ -1,0 +1,80 @@
+"""Property tests of the alignment: linear positions, SLERP orientations, never extrapolating."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from marslgpr_data.convert.align import align, along_track, coverage, slerp
+
+finite = st.floats(-100, 100, allow_nan=False)
+unit_quaternion = (
+    arrays(np.float64, 4, elements=st.floats(-1, 1))
+    .filter(lambda q: np.linalg.norm(q) > 0.1)
+    .map(lambda q: q / np.linalg.norm(q))
+)
+
+
+def _angle(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    return (Rotation.from_quat(q0).inv() * Rotation.from_quat(q1)).magnitude()
+
+
+@settings(max_examples=200, deadline=None)
+@given(q0=unit_quaternion, q1=unit_quaternion, s=st.floats(0, 1), flip=st.booleans())
+def test_slerp_is_unit_norm_and_on_the_shortest_arc(q0: np.ndarray, q1: np.ndarray, s: float, flip: bool) -> None:
+    theta = float(_angle(q0, q1))
+    assume(theta < np.pi - 1e-3)  # exactly opposite rotations have no unique shortest arc
+    q1_given = -q1 if flip else q1  # q and -q are the same rotation: the arc must not depend on the sign
+    q = slerp(np.array([0.0, 1.0]), np.stack([q0, q1_given]), np.array([s]))[0]
+    assert abs(np.linalg.norm(q) - 1.0) < 1e-9
+    assert abs(_angle(q0, q) - s * theta) < 1e-6
+    assert abs(_angle(q, q1) - (1 - s) * theta) < 1e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    times=arrays(np.float64, st.integers(2, 30), elements=st.floats(0, 1000), unique=True).map(np.sort),
+    origin=arrays(np.float64, 3, elements=finite),
+    velocity=arrays(np.float64, 3, elements=st.floats(-2, 2)),
+    queries=arrays(np.float64, st.integers(1, 30), elements=st.floats(-100, 1100)),
+)
+def test_linear_motion_is_exact_and_nothing_is_extrapolated(
+    times: np.ndarray, origin: np.ndarray, velocity: np.ndarray, queries: np.ndarray
+) -> None:
+    positions = origin + times[:, None] * velocity
+    quats = np.tile([0.0, 0.0, 0.0, 1.0], (times.size, 1))
+    out = align(times, positions, quats, queries, max_gap=np.inf)
+    inside = (queries >= times[0]) & (queries <= times[-1])
+    np.testing.assert_array_equal(out["aligned/valid"], inside)
+    np.testing.assert_allclose(out["aligned/position"][inside], origin + queries[inside, None] * velocity, atol=1e-6)
+    assert np.isnan(out["aligned/position"][~inside]).all()
+    assert np.isnan(out["aligned/orientation"][~inside]).all()
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    gap_start=st.floats(1, 50),
+    gap=st.floats(0.01, 10),
+    queries=arrays(np.float64, st.integers(1, 50), elements=st.floats(0, 70)),
+)
+def test_long_reference_gaps_are_masked(gap_start: float, gap: float, queries: np.ndarray) -> None:
+    before = np.arange(0.0, gap_start, 0.2)
+    stamps = np.concatenate([before, before[-1] + gap + np.arange(0.0, 10.0, 0.2)])
+    valid = coverage(stamps, queries, max_gap=1.0)
+    in_gap = (queries > before[-1]) & (queries < before[-1] + gap)
+    inside = (queries >= stamps[0]) & (queries <= stamps[-1])
+    expected = inside & ~(in_gap & (gap > 1.0))
+    np.testing.assert_array_equal(valid, expected)
+
+
+@settings(max_examples=100, deadline=None)
+@given(heading=st.floats(-np.pi, np.pi), steps=arrays(np.float64, st.integers(2, 20), elements=st.floats(-0.5, 0.5)))
+def test_along_track_is_the_signed_step_along_the_heading(heading: float, steps: np.ndarray) -> None:
+    distance = np.concatenate([[0.0], np.cumsum(steps)])
+    positions = np.column_stack([distance * np.cos(heading), distance * np.sin(heading), np.zeros_like(distance)])
+    out = along_track(positions, np.full(distance.size, heading))
+    assert np.isnan(out[0])
+    np.testing.assert_allclose(out[1:], steps, atol=1e-9)
