@@ -7,6 +7,7 @@ usage error), never a traceback.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from rich.table import Table
 
 from . import __version__
 from .errors import MarsLGPRError, UsageError
+from .platform import HUSKY
 
 stderr = Console(stderr=True)
 FORMAT_CHOICES = ("ros1", "ros2-mcap", "ros2-sqlite", "all")
@@ -126,6 +128,16 @@ def synth(out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, 
     show_default=True,
     help="Store every raw GPR trace beside the cleaned ones.",
 )
+@click.option(
+    "--checksums/--no-checksums",
+    default=True,
+    show_default=True,
+    help="Record the sha256 of every source file (reads the whole bag, images included).",
+)
+@click.option("--gpr-bound", default=50.0, show_default=True, help="Drop a raw trace with a sample beyond +-this (mV).")
+@click.option("--stack", default=3, show_default=True, help="Consecutive raw traces averaged into one.")
+@click.option("--wheel-radius", default=HUSKY.wheel_radius, show_default=True, help="Wheel radius R, metres.")
+@click.option("--wheel-separation", default=HUSKY.wheel_separation, show_default=True, help="Track width W, metres.")
 def convert(
     src: Path,
     dest: Path,
@@ -136,6 +148,11 @@ def convert(
     scheduler: str | None,
     overwrite: bool,
     keep_raw: bool,
+    checksums: bool,
+    gpr_bound: float,
+    stack: int,
+    wheel_radius: float,
+    wheel_separation: float,
 ) -> None:
     """Convert raw bags under SRC into one verified HDF5 file per sequence in DEST.
 
@@ -149,6 +166,11 @@ def convert(
 
     if scheduler is not None and workers != 1:
         raise UsageError("give either --workers or --scheduler, not both")
+    try:
+        platform = dataclasses.replace(HUSKY, wheel_radius=wheel_radius, wheel_separation=wheel_separation)
+        params = ConvertParams(gpr_bound_mv=gpr_bound, stack=stack, keep_raw=keep_raw, platform=platform)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     sequences = [n.strip() for item in names for n in item.split(",") if n.strip()]
     progress = _progress()
     tasks: dict[str, Any] = {}
@@ -172,7 +194,8 @@ def convert(
             src,
             dest,
             topics=topics_file,
-            params=ConvertParams(keep_raw=keep_raw),
+            params=params,
+            checksums=checksums,
             sequences=sequences or None,
             fmt=fmt,
             workers=workers,

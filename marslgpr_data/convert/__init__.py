@@ -1,9 +1,18 @@
 """Raw bags to one HDF5 file per sequence: GPR cleaning, wheels, IMU, aligned reference poses."""
 
+from .jobs import ConvertJob, ConvertResult
 from .params import ConvertParams
 from .run import convert, is_up_to_date, plan_jobs
-from .sequence import ConvertJob, ConvertResult, convert_sequence
 from .sources import FORMAT_PREFERENCE, find_sequences
+
+
+def __getattr__(name: str) -> object:
+    if name == "convert_sequence":  # imported on use: it pulls in scipy, which a skip never needs
+        from .sequence import convert_sequence
+
+        return convert_sequence
+    raise AttributeError(name)
+
 
 __all__ = [
     "FORMAT_PREFERENCE",

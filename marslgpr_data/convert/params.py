@@ -26,9 +26,11 @@ class ConvertParams:
 
     def __post_init__(self) -> None:
         if self.stack < 1:
-            raise ValueError("stack must be at least 1")
+            raise ValueError(f"--stack must be at least 1, not {self.stack}")
         if not self.gpr_bound_mv > 0:
-            raise ValueError("gpr_bound_mv must be positive")
+            raise ValueError(f"the GPR bound must be positive, not {self.gpr_bound_mv:g} mV")
+        if not (self.platform.wheel_radius > 0 and self.platform.wheel_separation > 0):
+            raise ValueError("wheel radius and separation must be positive")
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)

@@ -20,8 +20,8 @@ from ..errors import MarsLGPRError, UsageError
 from ..h5.schema import FORMAT_VERSION
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
+from .jobs import ConvertJob, ConvertResult, fingerprint, source_files
 from .params import ConvertParams
-from .sequence import ConvertJob, ConvertResult, convert_sequence, fingerprint, source_files
 from .sources import FORMAT_PREFERENCE, find_sequences
 
 OnProgress = Callable[[str, int, int], None]
@@ -65,6 +65,7 @@ def plan_jobs(
     params: ConvertParams,
     sequences: Sequence[str] | None = None,
     fmt: str | None = None,
+    checksums: bool = True,
 ) -> list[ConvertJob]:
     if fmt is not None and fmt not in FORMAT_PREFERENCE:
         raise UsageError(f"unknown --format {fmt!r}; choose from {', '.join(FORMAT_PREFERENCE)}")
@@ -73,7 +74,9 @@ def plan_jobs(
     if not chosen:
         raise UsageError(f"{src}: no sequence has a {fmt} bag")
     return [
-        ConvertJob(seq.name, seq.pick(fmt), seq.pose_file, dest / f"{seq.name}.h5", params, topics, topics.name)
+        ConvertJob(
+            seq.name, seq.pick(fmt), seq.pose_file, dest / f"{seq.name}.h5", params, topics, topics.name, checksums
+        )
         for seq in chosen
     ]
 
@@ -97,6 +100,8 @@ def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
     def report(done: int, total: int) -> None:
         if progress is not None:
             progress.put((job.name, done, total))
+
+    from .sequence import convert_sequence  # numpy, scipy, h5py: only where work is done
 
     try:
         return convert_sequence(job, report)
@@ -129,6 +134,7 @@ def convert(
     on_result: OnResult | None = None,
     on_plan: OnPlan | None = None,
     scheduler_timeout_s: float = 10.0,
+    checksums: bool = True,
 ) -> list[ConvertResult]:
     """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each."""
     src, dest = Path(src), Path(dest)
@@ -136,7 +142,7 @@ def convert(
     params = params or ConvertParams()
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, not {workers}")
-    jobs = plan_jobs(src, dest, topics=topic_map, params=params, sequences=sequences, fmt=fmt)
+    jobs = plan_jobs(src, dest, topics=topic_map, params=params, sequences=sequences, fmt=fmt, checksums=checksums)
     _check_destination(dest)
     client = _connect(scheduler, scheduler_timeout_s) if scheduler is not None else None
     if on_plan is not None:

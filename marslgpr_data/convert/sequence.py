@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -19,57 +17,12 @@ from ..checksums import sha256
 from ..errors import DataError, MarsLGPRError, OutputError
 from ..h5 import write_sequence
 from ..h5.validate import validate_file, write_checksum
-from ..topics import TopicMap
 from .align import align
 from .gpr import clean_gpr
-from .params import ConvertParams
+from .jobs import ConvertJob, ConvertResult, Progress, fingerprint, source_files
 from .poses import Poses, PoseStream, read_tum
-from .sources import BagSource
 from .streams import ImuStream, OdomStream, WheelStream
 from .timeline import header_seconds, sort_by_stamp
-
-Progress = Callable[[int, int], None]
-"""Called with (messages read so far, messages in total)."""
-
-
-@dataclass(frozen=True)
-class ConvertJob:
-    """Everything a worker needs to convert one sequence; paths only, no data."""
-
-    name: str
-    bag: BagSource
-    pose_file: Path | None
-    output: Path
-    params: ConvertParams
-    topics: TopicMap
-    dataset: str = "marslgpr"
-
-
-@dataclass
-class ConvertResult:
-    name: str
-    status: str  # converted, skipped, failed
-    output: Path
-    message: str = ""
-    counts: dict[str, int] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    seconds: float = 0.0
-
-
-def source_files(job: ConvertJob) -> list[Path]:
-    files = job.bag.files()
-    if job.pose_file is not None:
-        files.append(job.pose_file)
-    return files
-
-
-def fingerprint(files: list[Path]) -> list[dict[str, Any]]:
-    """Name, size and modification time of each source: cheap to compare on a re-run."""
-    out = []
-    for path in files:
-        stat = path.stat()
-        out.append({"path": str(path.resolve()), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns})
-    return out
 
 
 def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
@@ -107,7 +60,8 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
             role = by_topic[topic]
             if role == "gpr":
                 gpr_stamps.append(header_seconds(msg))
-                gpr_payloads.append(msg.trace)  # type: ignore[attr-defined]
+                # A copy: the deserialized array is a view that would keep the read buffer alive.
+                gpr_payloads.append(np.array(msg.trace, dtype=np.float32))  # type: ignore[attr-defined]
             else:
                 sinks[role](msg)
             done += 1
@@ -140,7 +94,8 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     files = source_files(job)
     sources = fingerprint(files)
     with ThreadPoolExecutor(max_workers=1) as hasher:
-        digests = hasher.submit(lambda: [sha256(p) for p in files])  # overlaps with reading
+        # Hashing overlaps with reading; without checksums only size and time are recorded.
+        digests = hasher.submit(lambda: [sha256(p) if job.checksums else None for p in files])
         raw = _read_bag(job, progress)
         warnings: list[str] = []
 

@@ -1,0 +1,58 @@
+"""What a conversion is asked to do and what came of it: plain data, cheap to import and pickle."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..topics import TopicMap
+from .params import ConvertParams
+from .sources import BagSource
+
+Progress = Callable[[int, int], None]
+"""Called with (messages read so far, messages in total)."""
+
+
+@dataclass(frozen=True)
+class ConvertJob:
+    """Everything a worker needs to convert one sequence; paths only, no data."""
+
+    name: str
+    bag: BagSource
+    pose_file: Path | None
+    output: Path
+    params: ConvertParams
+    topics: TopicMap
+    dataset: str = "marslgpr"
+    checksums: bool = True
+    """Record each source's sha256 (reads every byte of the bag: a bag's images included)."""
+
+
+@dataclass
+class ConvertResult:
+    name: str
+    status: str  # converted, skipped, failed
+    output: Path
+    message: str = ""
+    counts: dict[str, int] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def source_files(job: ConvertJob) -> list[Path]:
+    """Every file the conversion reads: the bag's files and the pose file."""
+    files = job.bag.files()
+    if job.pose_file is not None:
+        files.append(job.pose_file)
+    return files
+
+
+def fingerprint(files: list[Path]) -> list[dict[str, Any]]:
+    """Name, size and modification time of each source: cheap to compare on a re-run."""
+    out = []
+    for path in files:
+        stat = path.stat()
+        out.append({"path": str(path.resolve()), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns})
+    return out
