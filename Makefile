@@ -24,9 +24,12 @@ venv: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	rm -rf $(DEMO_DIR)
-	$(BIN)/marslgpr-data synth $(DEMO_DIR) --sequences 2 --duration 60 --format all
-	@echo "--- what was written (see $(DEMO_DIR)/manifest.json):"
-	@find $(DEMO_DIR) -type f -not -name '.*' | sort
+	$(BIN)/marslgpr-data synth $(DEMO_DIR)/raw --sequences 2 --duration 60 --format all
+	@echo "--- raw bags written (see $(DEMO_DIR)/raw/manifest.json):"
+	@find $(DEMO_DIR)/raw -type f -not -name '.*' | sort
+	$(BIN)/marslgpr-data convert $(DEMO_DIR)/raw $(DEMO_DIR)/h5
+	$(BIN)/marslgpr-data validate $(DEMO_DIR)/h5
+	$(BIN)/marslgpr-data info $$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1)
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -n auto --dist loadfile -q
