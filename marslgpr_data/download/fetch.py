@@ -1,0 +1,183 @@
+"""Fetch one file over HTTP(S): resumable, verified, retried, never left half-good.
+
+Bytes stream into ``NAME.part``; its validator (ETag or Last-Modified, and the size) is kept
+in ``NAME.part.json``. A later run resumes with a ``Range`` request only if the server answers
+206 with the matching ``Content-Range`` and the same validator; otherwise the file restarts
+cleanly. The finished file's size and sha256 are checked before it is renamed into place
+(as pooch does); a file that fails the check is deleted, never kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import requests
+
+from ..errors import DataError, OutputError
+from .manifest import FileEntry
+
+CHUNK = 1 << 16
+"""Bytes per write: small, so a dropped connection loses little of what arrived."""
+_CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+|\*)")
+
+
+class RetryableError(Exception):
+    """A connection error, a time-out or a 5xx: worth another try."""
+
+
+class NotFoundError(Exception):
+    """404 (or another 4xx): this mirror does not have the file."""
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    attempts: int = 4
+    backoff_s: float = 0.5
+    timeout_s: float = 30.0
+
+
+def _validator(response: requests.Response) -> dict[str, str | None]:
+    return {"etag": response.headers.get("ETag"), "last_modified": response.headers.get("Last-Modified")}
+
+
+def _same_validator(saved: dict, response: requests.Response) -> bool:
+    now = _validator(response)
+    if saved.get("etag") and now["etag"]:
+        return saved["etag"] == now["etag"]
+    if saved.get("last_modified") and now["last_modified"]:
+        return saved["last_modified"] == now["last_modified"]
+    return False  # no validator to trust: restart
+
+
+def _check(response: requests.Response, url: str) -> None:
+    if response.status_code >= 500:
+        raise RetryableError(f"{url}: HTTP {response.status_code}")
+    if response.status_code >= 400 and response.status_code != 416:
+        raise NotFoundError(f"{url}: HTTP {response.status_code}")
+
+
+def _hash_existing(path: Path) -> tuple[hashlib._Hash, int]:
+    digest = hashlib.sha256()
+    size = 0
+    with path.open("rb") as f:
+        while chunk := f.read(CHUNK):
+            digest.update(chunk)
+            size += len(chunk)
+    return digest, size
+
+
+def fetch_once(
+    session: requests.Session,
+    url: str,
+    entry: FileEntry,
+    target: Path,
+    policy: RetryPolicy,
+    on_bytes: Callable[[int], None],
+) -> str:
+    """One attempt at ``url``; returns 'resumed' or 'fresh'. Raises on failure.
+
+    ``on_bytes`` is called with the bytes of this file on disk so far (it may go back to 0
+    when a download restarts).
+    """
+    part = target.with_name(target.name + ".part")
+    meta = target.with_name(target.name + ".part.json")
+    saved = json.loads(meta.read_text()) if meta.is_file() and part.is_file() else None
+    have = part.stat().st_size if saved is not None else 0
+    headers = {}
+    if saved is not None and 0 < have < (entry.size or 0):
+        headers["Range"] = f"bytes={have}-"
+        headers["If-Range"] = saved.get("etag") or saved.get("last_modified") or ""
+    try:
+        response = session.get(url, headers=headers, stream=True, timeout=policy.timeout_s)
+    except (requests.ConnectionError, requests.Timeout) as exc:
+        kind = "Timeout" if isinstance(exc, requests.Timeout) else "ConnectionError"
+        raise RetryableError(f"{url}: {kind} ({str(exc).rsplit(':', 1)[-1].strip(' )')[:80]})") from None
+    with response:
+        _check(response, url)
+        resumed = False
+        if response.status_code == 206 and saved is not None:
+            match = _CONTENT_RANGE.fullmatch(response.headers.get("Content-Range", ""))
+            total = entry.size
+            resumed = bool(
+                match
+                and int(match.group(1)) == have
+                and match.group(3) != "*"
+                and int(match.group(3)) == total
+                and _same_validator(saved, response)
+                and saved.get("size") == total
+            )
+            if not resumed:  # the server answered a range of something else: start over cleanly
+                response.close()
+                part.unlink(missing_ok=True)
+                meta.unlink(missing_ok=True)
+                return fetch_once(session, url, entry, target, policy, on_bytes)
+        elif response.status_code != 200:
+            raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
+        if resumed:
+            digest, written = _hash_existing(part)
+            mode = "ab"
+        else:
+            digest, written, mode = hashlib.sha256(), 0, "wb"
+            meta.write_text(json.dumps({**_validator(response), "size": entry.size, "url": url}))
+        on_bytes(written)
+        try:
+            with part.open(mode) as out:
+                for chunk in response.iter_content(CHUNK):
+                    out.write(chunk)
+                    digest.update(chunk)
+                    written += len(chunk)
+                    on_bytes(written)
+                    if entry.size is not None and written > entry.size:
+                        break
+        except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
+            detail = str(exc).rsplit(":", 1)[-1].strip(" )'\"") or type(exc).__name__
+            raise RetryableError(f"{url}: connection lost after {written} bytes ({detail})") from None
+        except OSError as exc:
+            raise OutputError(
+                f"{part}: cannot write ({exc.strerror or exc}); free space on the destination and run again to resume"
+            ) from None
+    if entry.size is not None and written < entry.size:
+        raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
+    if written != entry.size or digest.hexdigest() != entry.sha256:
+        part.unlink(missing_ok=True)
+        meta.unlink(missing_ok=True)
+        raise DataError(
+            f"{url}: got {written} bytes with sha256 {digest.hexdigest()[:12]}..., expected {entry.size} bytes "
+            f"with {entry.sha256[:12] if entry.sha256 else '?'}...; the file was not kept (a bad mirror?)"
+        )
+    os.replace(part, target)
+    meta.unlink(missing_ok=True)
+    return "resumed" if resumed else "fresh"
+
+
+def fetch(
+    session: requests.Session,
+    urls: list[str],
+    entry: FileEntry,
+    target: Path,
+    policy: RetryPolicy,
+    on_bytes: Callable[[int], None],
+) -> str:
+    """Fetch from the first mirror that works: retry connection errors and 5xx with backoff,
+    move on after a 404; a checksum mismatch is final (never retried forever)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    reasons = []
+    for url in urls:
+        for attempt in range(policy.attempts):
+            try:
+                return fetch_once(session, url, entry, target, policy, on_bytes)
+            except NotFoundError as exc:
+                reasons.append(str(exc))
+                break
+            except RetryableError as exc:
+                reasons.append(str(exc))
+                if attempt + 1 < policy.attempts:
+                    time.sleep(policy.backoff_s * 2**attempt)
+    raise DataError(f"{entry.path}: every mirror failed ({'; '.join(reasons[-3:])})")

@@ -1,0 +1,164 @@
+"""Dataset manifests: what a dataset is, its sequences and splits, and every file with its
+size and sha256. One JSON file per dataset in ``manifests/``; format documented in
+``docs/download.md``. What is not known is left ``null`` and the downloader says so.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+from ..errors import ConfigError
+from ..resources import manifests_dir
+
+MANIFEST_FORMAT_VERSION = 1
+FILE_KINDS = ("bag", "bag-metadata", "poses", "truth", "archive", "other")
+SPLITS = ("train", "test")
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    path: str
+    """Relative POSIX path below the destination (and below each mirror's base URL)."""
+    size: int | None
+    sha256: str | None
+    kind: str
+
+    @property
+    def known(self) -> bool:
+        return self.size is not None and self.sha256 is not None
+
+
+@dataclass(frozen=True)
+class SequenceEntry:
+    name: str
+    split: str | None
+    files: tuple[FileEntry, ...]
+
+
+@dataclass(frozen=True)
+class Manifest:
+    dataset: str
+    sequences: tuple[SequenceEntry, ...]
+    mirrors: tuple[str, ...] = ()
+    info: dict[str, Any] = field(default_factory=dict)
+    """Title, citation, licence, home page, release, notes: shown, never interpreted."""
+    source: str = ""
+
+    def sequence(self, name: str) -> SequenceEntry:
+        for seq in self.sequences:
+            if seq.name == name:
+                return seq
+        raise ConfigError(f"{self.source}: no sequence {name!r}; it lists {', '.join(s.name for s in self.sequences)}")
+
+    def select(self, names: list[str] | None = None, split: str | None = None) -> list[SequenceEntry]:
+        chosen = [self.sequence(n) for n in names] if names else list(self.sequences)
+        if split is not None:
+            chosen = [s for s in chosen if s.split == split]
+        return chosen
+
+
+def safe_relative(path: str, source: str) -> str:
+    """Refuse paths that are absolute or climb out of the destination."""
+    pure = PurePosixPath(path)
+    if not path or pure.is_absolute() or "\\" in path or ".." in pure.parts or path.startswith("~"):
+        raise ConfigError(f"{source}: refusing file path {path!r}: it must be relative and stay inside the destination")
+    return pure.as_posix()
+
+
+def _require(cond: bool, source: str, what: str) -> None:
+    if not cond:
+        raise ConfigError(f"{source}: {what}; see docs/download.md for the manifest format")
+
+
+def parse_manifest(raw: Any, source: str) -> Manifest:
+    _require(isinstance(raw, dict), source, "a manifest is a JSON object")
+    _require(
+        raw.get("format_version") == MANIFEST_FORMAT_VERSION,
+        source,
+        f"format_version must be {MANIFEST_FORMAT_VERSION}, got {raw.get('format_version')!r}",
+    )
+    dataset = raw.get("dataset")
+    _require(isinstance(dataset, str) and bool(dataset), source, "'dataset' must name the dataset")
+    mirrors = raw.get("mirrors", [])
+    _require(
+        isinstance(mirrors, list) and all(isinstance(m, str) for m in mirrors), source, "'mirrors' is a list of URLs"
+    )
+    sequences_raw = raw.get("sequences")
+    _require(isinstance(sequences_raw, list), source, "'sequences' must be a list")
+    sequences, names, paths = [], set(), set()
+    for i, seq in enumerate(sequences_raw):
+        where = f"sequence #{i}"
+        _require(isinstance(seq, dict) and isinstance(seq.get("name"), str), source, f"{where} needs a 'name'")
+        name = seq["name"]
+        _require(name not in names, source, f"sequence {name!r} is listed twice")
+        names.add(name)
+        split = seq.get("split")
+        _require(split is None or split in SPLITS, source, f"sequence {name!r}: split must be train, test or null")
+        files_raw = seq.get("files", [])
+        _require(isinstance(files_raw, list), source, f"sequence {name!r}: 'files' must be a list")
+        files = []
+        for entry in files_raw:
+            _require(
+                isinstance(entry, dict) and isinstance(entry.get("path"), str),
+                source,
+                f"sequence {name!r}: a file needs a 'path'",
+            )
+            path = safe_relative(entry["path"], source)
+            _require(path not in paths, source, f"file {path!r} is listed twice")
+            paths.add(path)
+            size, digest, kind = entry.get("size"), entry.get("sha256"), entry.get("kind", "other")
+            _require(
+                size is None or (isinstance(size, int) and size >= 0),
+                source,
+                f"{path}: size must be a byte count or null",
+            )
+            _require(
+                digest is None
+                or (isinstance(digest, str) and len(digest) == 64 and all(c in "0123456789abcdef" for c in digest)),
+                source,
+                f"{path}: sha256 must be 64 lowercase hex digits or null",
+            )
+            _require(kind in FILE_KINDS, source, f"{path}: kind must be one of {', '.join(FILE_KINDS)}")
+            files.append(FileEntry(path, size, digest, kind))
+        sequences.append(SequenceEntry(name, split, tuple(files)))
+    info = {k: v for k, v in raw.items() if k not in {"format_version", "dataset", "mirrors", "sequences"}}
+    return Manifest(dataset, tuple(sequences), tuple(m.rstrip("/") for m in mirrors), info, source)
+
+
+def load_manifest(name_or_path: str | Path) -> Manifest:
+    """A shipped manifest by dataset name (``marslgpr``, ``cmu-gpr``) or a manifest file."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = manifests_dir() / f"{name_or_path}.json"
+        if not path.is_file():
+            shipped = sorted(p.stem for p in manifests_dir().glob("*.json"))
+            raise ConfigError(
+                f"unknown dataset {name_or_path!r}; shipped: {', '.join(shipped)}, or give a manifest file"
+            )
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: manifest not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable JSON manifest ({exc})") from None
+    return parse_manifest(raw, str(path))
+
+
+def manifest_to_json(manifest: Manifest) -> dict[str, Any]:
+    return {
+        "format_version": MANIFEST_FORMAT_VERSION,
+        "dataset": manifest.dataset,
+        **manifest.info,
+        "mirrors": list(manifest.mirrors),
+        "sequences": [
+            {
+                "name": s.name,
+                "split": s.split,
+                "files": [{"path": f.path, "size": f.size, "sha256": f.sha256, "kind": f.kind} for f in s.files],
+            }
+            for s in manifest.sequences
+        ],
+    }

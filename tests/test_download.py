@@ -1,0 +1,322 @@
+"""Downloads from a real HTTP server on 127.0.0.1, with the faults a research network has."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from marslgpr_data.checksums import sha256
+from marslgpr_data.cli import main
+from marslgpr_data.download import RetryPolicy, build_manifest, download, load_manifest, write_manifest
+from marslgpr_data.errors import ConfigError, DataError, UsageError
+from marslgpr_data.synth import SynthConfig, synthesize
+
+from .httpserver import FileServer
+
+FAST = RetryPolicy(attempts=3, backoff_s=0.01, timeout_s=5.0)
+
+
+@pytest.fixture(scope="module")
+def published(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A mirror directory: one synthetic sequence and its manifest (no base URL yet)."""
+    root = tmp_path_factory.mktemp("mirror") / "site"
+    synthesize(root, sequences=1, config=SynthConfig(duration_s=30.0), seed=4)
+    write_manifest(build_manifest(root, None), root / "manifest.json")
+    return root
+
+
+@pytest.fixture
+def server(published: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    """Serve a private copy of the mirror, so tests may change its files."""
+    import shutil
+
+    site = tmp_path / "site"
+    shutil.copytree(published, site)
+    with FileServer(site) as srv:
+        manifest = json.loads((site / "manifest.json").read_text())
+        manifest["mirrors"] = [srv.url]
+        (site / "manifest.json").write_text(json.dumps(manifest))
+        yield srv
+
+
+def _bag(server: FileServer) -> str:
+    manifest = load_manifest(server.root / "manifest.json")
+    return next(f.path for f in manifest.sequences[0].files if f.kind == "bag")
+
+
+def _all_verified(server: FileServer, dest: Path) -> None:
+    manifest = load_manifest(server.root / "manifest.json")
+    for entry in manifest.sequences[0].files:
+        assert sha256(dest / entry.path) == entry.sha256
+    assert not list(dest.rglob("*.part")), "no partial file may remain"
+
+
+def test_fresh_download_then_everything_is_skipped(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dest = tmp_path / "dest"
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--jobs", "3"]) == 0
+    _all_verified(server, dest)
+    first = len(server.log)
+    assert main(["download", "--mirror", server.url, "--dest", str(dest)]) == 0
+    assert len(server.log) == first + 1  # only the mirror's manifest.json again
+    assert "skipped 3" in capsys.readouterr().out
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--verify-only"]) == 0
+
+
+def test_a_dropped_connection_resumes_with_only_the_remaining_bytes(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    size = (server.root / bag).stat().st_size
+    server.faults.drop_after[bag] = 1_000_000
+    summary = download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1, backoff_s=0.0))
+    assert [o.path for o in summary.failed] == [bag]
+    have = (dest / f"{bag}.part").stat().st_size
+    assert 900_000 < have <= 1_000_000  # what arrived, to the last whole chunk
+    assert not (dest / bag).exists()
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed and summary.count("resumed") == 1
+    last = server.requests_for(bag)[-1]
+    assert last.status == 206 and last.range == f"bytes={have}-" and last.sent == size - have
+    _all_verified(server, dest)
+
+
+def test_within_one_run_a_drop_is_retried_and_resumed(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.drop_after[bag] = 500_000
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed
+    assert [r.status for r in server.requests_for(bag)] == [200, 206]
+    _all_verified(server, dest)
+
+
+def test_a_server_ignoring_range_gives_a_clean_restart(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    size = (server.root / bag).stat().st_size
+    server.faults.drop_after[bag] = 700_000
+    download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1))
+    server.faults.ignore_range = True
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed and summary.count("downloaded") == 1
+    assert server.requests_for(bag)[-1].status == 200 and server.requests_for(bag)[-1].sent == size
+    _all_verified(server, dest)
+
+
+def test_a_file_changed_on_the_server_restarts(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.drop_after[bag] = 600_000
+    download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1))
+    stat = (server.root / bag).stat()
+    os.utime(server.root / bag, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))  # a new version: new ETag
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed
+    assert server.requests_for(bag)[-1].status == 200  # If-Range did not match: whole file again
+    _all_verified(server, dest)
+
+
+def test_wrong_bytes_are_a_checksum_error_and_are_not_kept(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.corrupt.add(bag)
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    (failure,) = summary.failed
+    assert failure.path == bag and "sha256" in failure.message and "not kept" in failure.message
+    assert len(server.requests_for(bag)) == 1  # a checksum mismatch is not retried
+    assert not (dest / bag).exists() and not (dest / f"{bag}.part").exists()
+
+
+def test_500_then_200_is_retried(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.fail_first[bag] = 2
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed
+    assert [r.status for r in server.requests_for(bag)] == [500, 500, 200]
+
+
+def test_404_is_a_clear_error_and_the_other_files_are_fetched(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.missing.add(bag)
+    assert main(["download", "--mirror", server.url, "--dest", str(dest)]) == 1
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(err) == 1 and bag in err[0] and "HTTP 404" in err[0]
+    assert len(server.requests_for(bag)) == 1  # a 404 is not retried
+    others = [f for f in load_manifest(server.root / "manifest.json").sequences[0].files if f.path != bag]
+    assert all(sha256(dest / f.path) == f.sha256 for f in others)
+
+
+def test_a_second_mirror_is_used_when_the_first_fails(server: FileServer, tmp_path: Path) -> None:
+    manifest = json.loads((server.root / "manifest.json").read_text())
+    manifest["mirrors"] = ["http://127.0.0.1:9", server.url]  # nothing listens on port 9
+    path = tmp_path / "two-mirrors.json"
+    path.write_text(json.dumps(manifest))
+    summary = download(path, tmp_path / "dest", policy=RetryPolicy(attempts=2, backoff_s=0.01, timeout_s=2))
+    assert not summary.failed
+
+
+def test_slow_and_stalled_servers(server: FileServer, tmp_path: Path) -> None:
+    server.faults.chunk_delay_s = 0.002
+    assert not download(None, tmp_path / "slow", mirror=server.url, policy=FAST).failed
+    server.faults.chunk_delay_s = 0.0
+    server.faults.stall_s = 1.5
+    summary = download(
+        None, tmp_path / "stalled", mirror=server.url, policy=RetryPolicy(attempts=2, backoff_s=0, timeout_s=0.5)
+    )
+    assert summary.failed and all("Timeout" in o.message or "Read timed out" in o.message for o in summary.failed)
+
+
+def test_a_full_disk_is_a_clear_error_and_leaves_nothing_that_looks_complete(
+    server: FileServer, tmp_path: Path
+) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    limit = 2_000_000  # RLIMIT_FSIZE: writes past 2 MB fail with EFBIG, as on a full disk
+    code = (
+        "import resource, signal, sys\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))\n"
+        "from marslgpr_data.cli import main\n"
+        f"sys.exit(main(['download', '--mirror', {server.url!r}, '--dest', {str(dest)!r}]))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1
+    errors = [line for line in run.stderr.splitlines() if line.startswith("error:")]
+    assert any(bag in line and "cannot write" in line for line in errors), run.stderr
+    assert not (dest / bag).exists()
+    assert (dest / f"{bag}.part").stat().st_size <= limit
+
+
+def test_not_enough_free_space_is_refused_before_anything_is_fetched(server: FileServer, tmp_path: Path) -> None:
+    manifest = json.loads((server.root / "manifest.json").read_text())
+    manifest["sequences"][0]["files"][0]["size"] = 10**18
+    path = tmp_path / "huge.json"
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(UsageError, match="GB free"):
+        download(path, tmp_path / "dest")
+    assert not [r for r in server.log if r.path != "manifest.json"]
+
+
+def test_a_lock_stops_two_runs_on_one_destination(server: FileServer, tmp_path: Path) -> None:
+    dest = tmp_path / "dest"
+    (dest / ".marslgpr-download").mkdir(parents=True)
+    with (dest / ".marslgpr-download" / "lock").open("a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(UsageError, match="another marslgpr-data download"):
+            download(None, dest, mirror=server.url)
+
+
+def test_dry_run_lists_and_fetches_nothing(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["download", "--mirror", server.url, "--dest", str(tmp_path / "d"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "3 files" in out and "missing" in out
+    assert [r.path for r in server.log] == ["manifest.json"]
+
+
+def test_verify_only_finds_a_corrupt_file(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    download(None, dest, mirror=server.url)
+    data = bytearray((dest / bag).read_bytes())
+    data[100] ^= 1
+    (dest / bag).write_bytes(bytes(data))
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--verify-only"]) == 1
+    assert f"corrupt: {bag}" in capsys.readouterr().out
+
+
+def test_archives_are_extracted_after_verification(tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    (site / "A.1").mkdir(parents=True)
+    archive = site / "A.1" / "A.1.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("A.1/gpr_meas.csv", "t,amp_1\n0.0,12\n")
+        zf.writestr("A.1/imu_meas.csv", "t,ax\n0.0,0.1\n")
+    write_manifest(build_manifest(site, None, "cmu-gpr"), site / "manifest.json")
+    with FileServer(site) as srv:
+        summary = download(None, tmp_path / "dest", mirror=srv.url)
+    assert not summary.failed
+    assert (tmp_path / "dest" / "A.1" / "A.1" / "gpr_meas.csv").read_text().startswith("t,amp_1")
+
+
+@pytest.mark.parametrize(
+    ("member", "message"),
+    [("../evil.txt", "outside"), ("/etc/evil.txt", "outside")],
+)
+def test_a_zip_member_escaping_the_destination_is_refused(tmp_path: Path, member: str, message: str) -> None:
+    from marslgpr_data.download.archives import extract_zip
+
+    archive = tmp_path / "bad.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("fine.txt", "ok")
+        zf.writestr(member, "evil")
+    dest = tmp_path / "dest"
+    dest.mkdir()
+    with pytest.raises(DataError, match=message):
+        extract_zip(archive, dest)
+    assert not list(dest.iterdir()) and not (tmp_path / "evil.txt").exists()
+
+
+def test_a_zip_link_is_refused(tmp_path: Path) -> None:
+    from marslgpr_data.download.archives import extract_zip
+
+    archive = tmp_path / "link.zip"
+    info = zipfile.ZipInfo("link")
+    info.external_attr = 0o120777 << 16
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr(info, "/etc/passwd")
+    with pytest.raises(DataError, match="is a link"):
+        extract_zip(archive, tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda m: m["sequences"][0]["files"][0].update(path="../outside.bag"), "refusing file path"),
+        (lambda m: m["sequences"][0]["files"][0].update(path="/abs/file.bag"), "refusing file path"),
+        (lambda m: m["sequences"][0]["files"][0].update(sha256="xyz"), "sha256 must be"),
+        (lambda m: m.update(format_version=7), "format_version must be 1"),
+        (lambda m: m.pop("sequences"), "'sequences' must be a list"),
+    ],
+)
+def test_bad_manifests_are_refused_with_one_line(
+    published: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], edit, message: str
+) -> None:  # type: ignore[no-untyped-def]
+    manifest = json.loads((published / "manifest.json").read_text())
+    edit(manifest)
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match=message):
+        load_manifest(path)
+    assert main(["download", "--dataset", str(path), "--dest", str(tmp_path / "d")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: {path}")
+
+
+def test_malformed_json_manifest(tmp_path: Path) -> None:
+    path = tmp_path / "m.json"
+    path.write_text("{not json")
+    with pytest.raises(ConfigError, match="not a readable JSON manifest"):
+        load_manifest(path)
+
+
+def test_shipped_manifests_say_what_is_not_published(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    marslgpr = load_manifest("marslgpr")
+    assert [s.name for s in marslgpr.select(split="test")] == [
+        "01-12-17-01-44",
+        "01-15-14-58-25",
+        "01-15-15-42-09",
+        "01-15-15-55-14",
+    ]
+    cmu = load_manifest("cmu-gpr")
+    assert [s.name for s in cmu.select(split="test")] == ["A.1", "A.3", "A.7", "A.9"]
+    assert [s.name for s in cmu.select(split="train")] == ["A.0", "A.2", "A.4", "A.5", "A.6", "A.8", "A.10"]
+    assert main(["download", "--dataset", "marslgpr", "--dest", str(tmp_path), "--split", "test"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("error:") == 4 and "published yet" in err and not err.startswith("\n")
