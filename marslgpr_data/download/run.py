@@ -121,7 +121,7 @@ def plan(
     tasks, unpublished = [], []
     for seq in chosen:
         if not seq.files:
-            why = f"{manifest.dataset}: no files of {seq.name} are published yet (see docs/download.md; mirrors: --mirror)"
+            why = f"{manifest.dataset}: no files of {seq.name} are published yet (docs/download.md; or use --mirror)"
             unpublished.append(FileOutcome(seq.name, "unpublished", why))
             continue
         for entry in seq.files:
