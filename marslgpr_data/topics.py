@@ -60,6 +60,17 @@ class TopicMap:
     def reference_path(self, sequence: str) -> str:
         return self.reference_file.format(sequence=sequence)
 
+    def to_dict(self) -> dict[str, Any]:
+        """Everything that shapes a conversion (recorded in each output, compared on re-runs)."""
+        return {
+            "name": self.name,
+            "roles": {
+                name: {"topic": r.topic, "msgtype": r.msgtype, "optional": r.optional, **dict(r.options)}
+                for name, r in sorted(self.roles.items())
+            },
+            "reference": {"file": self.reference_file, "format": self.reference_format, "topic": self.reference_topic},
+        }
+
 
 def default_topics_path() -> Path:
     return manifests_dir() / "topics" / "marslgpr.toml"

@@ -193,3 +193,93 @@ def test_missing_role_topic_via_topics_file(
     err = capsys.readouterr().err
     assert code == 1 and "/noggin/trace" in err and "role 'gpr'" in err
     assert "/gpr/traces" in err and "/zed2i/zed_node/imu/data" in err  # the topics the bag has
+
+
+def test_an_unexpected_failure_fails_one_sequence_not_the_run(
+    raw: tuple[Path, str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import marslgpr_data.convert.sequence as sequence
+
+    root, first, _ = raw
+    real = sequence.convert_sequence
+
+    def flaky(job, progress=None):  # type: ignore[no-untyped-def]
+        if job.name == first:
+            raise RuntimeError("a bug the checks did not foresee")
+        return real(job, progress)
+
+    monkeypatch.setattr(sequence, "convert_sequence", flaky)
+    results = convert(root, tmp_path / "h5")
+    assert [r.status for r in results] == ["failed", "converted"]
+    assert "unexpected RuntimeError" in results[0].message and str(_bag(root, first)) in results[0].message
+
+
+def test_joint_states_without_positions(raw: tuple[Path, str, str], tmp_path: Path) -> None:
+    root, first, _ = raw
+    bag = _bag(root, first)
+    rewrite_ros1(
+        bag,
+        tmp_path / "x.bag",
+        lambda t, m: dataclasses.replace(m, position=m.position[:0]) if t == "/joint_states" else m,
+    )
+    shutil.move(tmp_path / "x.bag", bag)
+    (result, _) = convert(root, tmp_path / "h5")
+    assert result.status == "failed" and "4 joints but has 0 positions" in result.message
+
+
+def test_a_changed_topic_file_is_not_skipped(raw: tuple[Path, str, str], tmp_path: Path) -> None:
+    from marslgpr_data.topics import default_topics_path
+
+    root, first, _ = raw
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first])] == ["converted"]
+    ticks = tmp_path / "ticks.toml"
+    ticks.write_text(
+        default_topics_path()
+        .read_text()
+        .replace('msgtype = "sensor_msgs/msg/JointState"', 'msgtype = "sensor_msgs/msg/JointState"\nunits = "ticks"')
+    )
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["converted"]
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["skipped"]
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks, checksums=False)] == [
+        "converted"
+    ]
+
+
+def test_a_reference_topic_shared_with_a_role_feeds_both(raw: tuple[Path, str, str], tmp_path: Path) -> None:
+    from marslgpr_data.topics import default_topics_path
+
+    root, first, _ = raw
+    custom = tmp_path / "ref.toml"
+    custom.write_text(
+        default_topics_path()
+        .read_text()
+        .replace("[reference]", '[reference]\ntopic = "/husky_velocity_controller/odom"')
+    )
+    (result,) = convert(root, tmp_path / "h5", sequences=[first], topics=custom)
+    assert result.status == "converted", result.message
+    assert result.counts["odom_messages"] > 0 and result.counts["reference_poses"] == result.counts["odom_messages"]
+
+
+def test_no_checksums_outputs_validate_with_checksums_and_empty_sidecars_are_invalid(
+    raw: tuple[Path, str, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root, first, _ = raw
+    dest = tmp_path / "h5"
+    assert main(["convert", str(root), str(dest), "--no-checksums", "--sequences", first]) == 0
+    assert main(["validate", str(dest), "--checksums"]) == 0
+    (dest / f"{first}.h5.sha256").write_text("")
+    capsys.readouterr()
+    assert main(["validate", str(dest)]) == 1
+    assert "empty or unreadable" in capsys.readouterr().out
+    (result,) = convert(root, dest, sequences=[first], checksums=False)
+    assert result.status == "converted"  # an unfinished-looking output is redone, not skipped
+
+
+def test_bad_scheduler_address_and_absurd_stack(raw: tuple[Path, str, str], tmp_path: Path) -> None:
+    from marslgpr_data.errors import UsageError
+
+    root, _, _ = raw
+    pytest.importorskip("distributed")
+    with pytest.raises(UsageError, match="cannot reach the Dask scheduler at notaurl"):
+        convert(root, tmp_path / "h5", scheduler="notaurl", scheduler_timeout_s=1.0)
+    assert main(["convert", str(root), str(tmp_path / "h5"), "--stack", "300"]) == 2

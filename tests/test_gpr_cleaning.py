@@ -93,3 +93,12 @@ def test_stacks_average_what_is_left_and_drop_empty_ones(n: int, bad: list[int],
     assert np.all(np.abs(out.traces) <= 50.0)
     rows = out.raw_stack[kept]
     np.testing.assert_allclose(out.stamps, [stamps[kept][rows == r].mean() for r in range(len(expected))])
+
+
+def test_a_backlog_after_a_stall_never_moves_back_in_time() -> None:
+    # The second message carries two traces but arrived only 30 ms after the first.
+    payloads = [np.zeros(200, np.float32), np.zeros(400, np.float32), np.zeros(200, np.float32)]
+    stamps = np.array([10.0, 10.03, 10.4])
+    out = clean_gpr(stamps, payloads, PARAMS)
+    assert np.all(np.diff(out.raw_stamps) >= 0)
+    assert out.counts["gpr_held_stamps"] == 1

@@ -53,7 +53,9 @@ def split_messages(
     message = np.repeat(np.arange(sizes.size), n)
     position = np.arange(traces.shape[0]) - np.repeat(np.cumsum(n) - n, n)
     back = (np.repeat(n, n) - 1 - position) * params.gpr_period_s
-    return stamps[message] - back, traces, message, n.astype(np.int64), status
+    # After a host stall a backlog can be spread back past the previous message: keep the
+    # trace order and hold such a stamp at the one before (counted as gpr_held_stamps).
+    return np.maximum.accumulate(stamps[message] - back), traces, message, n.astype(np.int64), status
 
 
 def reasons(traces: np.ndarray, bound: float) -> np.ndarray:
@@ -117,6 +119,7 @@ def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertPar
         "gpr_wrong_length_messages": int((status == WRONG_LENGTH).sum()),
         "gpr_multi_trace_messages": int((n > 1).sum()),
         "gpr_split_traces": int(n[n > 1].sum()),
+        "gpr_held_stamps": int((np.diff(raw_stamps) == 0).sum()) if raw_stamps.size > 1 else 0,
         "gpr_raw_traces": int(raw.shape[0]),
         "gpr_out_of_range_traces": int((reason == OUT_OF_RANGE).sum()),
         "gpr_not_finite_traces": int((reason == NOT_FINITE).sum()),

@@ -25,8 +25,8 @@ class ConvertParams:
     platform: Platform = field(default_factory=lambda: HUSKY)
 
     def __post_init__(self) -> None:
-        if self.stack < 1:
-            raise ValueError(f"--stack must be at least 1, not {self.stack}")
+        if not 1 <= self.stack <= 255:
+            raise ValueError(f"--stack must be between 1 and 255, not {self.stack}")
         if not self.gpr_bound_mv > 0:
             raise ValueError(f"the GPR bound must be positive, not {self.gpr_bound_mv:g} mV")
         if not (self.platform.wheel_radius > 0 and self.platform.wheel_separation > 0):

@@ -30,6 +30,8 @@ def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
     norm = np.linalg.norm(quat, axis=1)
     if stamps.size == 0:
         raise DataError(f"{source}: no reference poses; check the pose file or topic")
+    if not np.isfinite(stamps).all() or not np.isfinite(table).all():
+        raise DataError(f"{source}: a reference pose is not finite (NaN or inf); fix or remove it")
     if np.any(norm < 1e-9):
         raise DataError(f"{source}: a reference pose has a zero quaternion; fix or remove it")
     counts = {

@@ -51,7 +51,12 @@ def is_up_to_date(job: ConvertJob) -> bool:
     current = fingerprint(source_files(job))
     same_sources = [{k: s[k] for k in ("path", "size", "mtime_ns")} for s in recorded_sources] == current
     same_params = recorded_params == json.loads(json.dumps(job.params.to_dict()))
-    if not (same_sources and same_params and attrs.get("source_format") == job.bag.format):
+    try:
+        same_topics = json.loads(attrs["topics"]) == json.loads(json.dumps(job.topics.to_dict()))
+    except (KeyError, TypeError, json.JSONDecodeError):
+        return False
+    same_run = attrs.get("source_format") == job.bag.format and bool(attrs.get("checksums")) == job.checksums
+    if not (same_sources and same_params and same_topics and same_run and attrs.get("dataset") == job.dataset):
         return False
     # The file was fully verified before its .sha256 was written: the same bytes are still valid.
     return not check_sidecar(job.output)
@@ -106,7 +111,21 @@ def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
     try:
         return convert_sequence(job, report)
     except MarsLGPRError as exc:
-        return ConvertResult(job.name, "failed", job.output, message=str(exc), seconds=time.perf_counter() - start)
+        message = str(exc)
+    except Exception as exc:  # a bag the checks above did not foresee: fail this sequence, not the run
+        sources = ", ".join(str(p) for p in job.bag.paths)
+        message = f"{sources}: unexpected {type(exc).__name__} ({exc}); please report it with the bag"
+    return ConvertResult(job.name, "failed", job.output, message=message, seconds=time.perf_counter() - start)
+
+
+def _collect(future: Any, job: ConvertJob) -> ConvertResult:
+    """The result of a worker, or a failed result if the worker itself died."""
+    try:
+        return future.result()
+    except Exception as exc:
+        return ConvertResult(
+            job.name, "failed", job.output, message=f"{job.name}: the worker failed ({type(exc).__name__}: {exc})"
+        )
 
 
 def _drain(updates: Any, on_progress: OnProgress | None, stop: threading.Event) -> None:
@@ -193,7 +212,7 @@ def _run_in_processes(jobs: list[ConvertJob], workers: int, on_progress: OnProgr
         futures: dict[Future[ConvertResult], ConvertJob] = {pool.submit(_run_one, job, updates): job for job in jobs}
         try:
             for future in as_completed(futures):
-                finish(future.result())
+                finish(_collect(future, futures[future]))
         finally:
             stop.set()
             drainer.join()
@@ -206,7 +225,7 @@ def _connect(address: str, timeout_s: float) -> Any:
         raise UsageError("--scheduler needs Dask: pip install 'marslgpr-data[dask]'") from None
     try:
         return Client(address, timeout=f"{timeout_s}s")
-    except OSError as exc:
+    except (OSError, ValueError, TypeError) as exc:
         raise UsageError(f"cannot reach the Dask scheduler at {address} ({exc}); is it running?") from None
 
 
@@ -214,6 +233,6 @@ def _run_on_dask(client: Any, jobs: list[ConvertJob], finish: OnResult) -> None:
     """One task per sequence on an existing Dask cluster; tasks get paths, not data."""
     from distributed import as_completed as dask_completed
 
-    futures = [client.submit(_run_one, job, key=f"convert-{job.name}", pure=False) for job in jobs]
-    for future in dask_completed(futures):
-        finish(future.result())
+    futures = {client.submit(_run_one, job, key=f"convert-{job.name}", pure=False): job for job in jobs}
+    for future in dask_completed(list(futures)):
+        finish(_collect(future, futures[future]))

@@ -37,7 +37,10 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
                     f"{reader.name}: no topic {role.topic} for role '{name}'; the bag has {have}. "
                     "Pass a --topics file that maps the roles to this bag's topics"
                 )
-        by_topic = {role.topic: name for name, role in wanted.items() if role.topic in available}
+        by_topic: dict[str, list[str]] = {}
+        for name, role in wanted.items():
+            if role.topic in available:
+                by_topic.setdefault(role.topic, []).append(name)
         reference_topic = topics.reference_topic
         if reference_topic is not None:
             if reference_topic not in available:
@@ -45,7 +48,7 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
                     f"{reader.name}: no reference pose topic {reference_topic}; "
                     f"the bag has {', '.join(sorted(available))}"
                 )
-            by_topic[reference_topic] = "reference"
+            by_topic.setdefault(reference_topic, []).append("reference")
         total = sum(available[t].count for t in by_topic)
         gpr_stamps: list[float] = []
         gpr_payloads: list[np.ndarray] = []
@@ -57,13 +60,13 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
         sinks = {"imu": imu.add, "wheels": wheels.add, "odom": odom.add, "reference": reference.add}
         done = 0
         for topic, _, msg in reader.messages(list(by_topic)):
-            role = by_topic[topic]
-            if role == "gpr":
-                gpr_stamps.append(header_seconds(msg))
-                # A copy: the deserialized array is a view that would keep the read buffer alive.
-                gpr_payloads.append(np.array(msg.trace, dtype=np.float32))  # type: ignore[attr-defined]
-            else:
-                sinks[role](msg)
+            for role in by_topic[topic]:
+                if role == "gpr":
+                    gpr_stamps.append(header_seconds(msg))
+                    # A copy: the deserialized array is a view that would keep the read buffer alive.
+                    gpr_payloads.append(np.array(msg.trace, dtype=np.float32))  # type: ignore[attr-defined]
+                else:
+                    sinks[role](msg)
             done += 1
             if progress is not None and done % 5000 == 0:
                 progress(done, total)
@@ -170,7 +173,8 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         "source_format": job.bag.format,
         "sources": sources,
         "parameters": params.to_dict(),
-        "topics": {name: role.topic for name, role in job.topics.roles.items()},
+        "topics": job.topics.to_dict(),
+        "checksums": job.checksums,
         "counts": counts,
         "warnings": warnings,
     }
@@ -210,7 +214,10 @@ def _write_atomically(output: Path, arrays: dict[str, np.ndarray], attrs: dict[s
         write_sequence(tmp, arrays, attrs)
         problems = validate_file(tmp, check_sources=False, with_sidecar=False)
         if problems:
-            raise OutputError(f"{output}: the written file did not verify ({problems[0]}); check the destination disk")
+            raise OutputError(
+                f"{output}: the written file failed its own check ({problems[0]}); nothing was kept. "
+                "If the destination disk is sound, please report this with the source bag"
+            )
         write_checksum(tmp, output)
         os.replace(tmp, output)
     except MarsLGPRError:

@@ -21,6 +21,8 @@ from ..errors import UsageError
 from ..topics import TopicMap
 
 FORMAT_PREFERENCE = ("ros2-sqlite", "ros1", "ros2-mcap", "mcap")
+FORMAT_DIRS = {*FORMAT_PREFERENCE, "ros2", "bags", "bag"}
+"""Directory names that say how a sequence is stored, never which sequence it is."""
 _SPLIT = re.compile(r"^(?P<name>.+?)(?:_\d+)?$")
 _MAX_DEPTH = 3
 
@@ -61,13 +63,21 @@ def _ros2_format(bag_dir: Path) -> str:
 
 
 def _sequence_name(path: Path) -> str:
-    stem = path.name if path.is_dir() else path.stem
-    match = _SPLIT.match(stem)
-    return match.group("name") if match and path.suffix == ".bag" else stem
+    """A bag's sequence name: its stem without a split suffix (``NAME_0.bag``, ``NAME_0.mcap``)."""
+    if path.is_dir():
+        return path.name
+    match = _SPLIT.match(path.stem)
+    return match.group("name") if match else path.stem
+
+
+def _split_index(path: Path) -> int:
+    """Part number of a split bag file (``NAME_3.bag`` is 3; an unsplit one is 0)."""
+    tail = path.stem.rsplit("_", 1)
+    return int(tail[1]) if len(tail) == 2 and tail[1].isdigit() else 0
 
 
 def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
-    """(sequence name, format, path) of every bag below ``directory``."""
+    """(bag name, format, path) of every bag below ``directory``."""
     found: list[tuple[str, str, Path]] = []
     if (directory / "metadata.yaml").is_file():
         return [(directory.name, _ros2_format(directory), directory)]
@@ -76,33 +86,59 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
     except OSError:
         return found
     for entry in entries:
-        if entry.name.startswith("."):
+        if entry.name.startswith(".") or entry.name.endswith(".orig.bag"):  # `rosbag reindex` backups
             continue
         if entry.is_dir() and depth < _MAX_DEPTH:
             found.extend(_scan(entry, depth + 1))
         elif entry.suffix == ".bag":
             found.append((_sequence_name(entry), "ros1", entry))
         elif entry.suffix == ".mcap":
-            found.append((entry.stem, "mcap", entry))
+            found.append((_sequence_name(entry), "mcap", entry))
         elif entry.suffix == ".db3" and not (entry.parent / "metadata.yaml").exists():
-            found.append((entry.stem, "ros2-sqlite", entry))
+            found.append((_sequence_name(entry), "ros2-sqlite", entry))
     return found
 
 
-def _add(sequences: dict[str, SequenceSource], name: str, fmt: str, path: Path) -> None:
-    seq = sequences.setdefault(name, SequenceSource(name))
-    if fmt in seq.bags and fmt == "ros1":
-        seq.bags[fmt] = BagSource(fmt, (*seq.bags[fmt].paths, path))
-    elif fmt not in seq.bags:
-        seq.bags[fmt] = BagSource(fmt, (path,))
+def _owner(src: Path, path: Path, bag_name: str) -> str:
+    """The sequence a bag below ``src`` belongs to: a directory named like the bag, else the
+    top-level directory it sits in (unless that is a format directory), else its own name."""
+    folders = path.relative_to(src).parts[:-1]
+    if not folders or bag_name in folders or folders[0] in FORMAT_DIRS:
+        return bag_name
+    return folders[0]
 
 
-def _find_pose_file(name: str, places: list[Path], topics: TopicMap) -> Path | None:
+def _collect(found: list[tuple[str, str, Path]], owner_of) -> dict[str, SequenceSource]:  # type: ignore[no-untyped-def]
+    """Group bags into sequences. Of several ROS1 bag sets in one sequence, the one named after
+    it is taken (split parts in part order); a set that cannot be chosen is an error."""
+    groups: dict[str, dict[str, dict[str, list[Path]]]] = {}
+    for name, fmt, path in found:
+        owner = owner_of(path, name)
+        groups.setdefault(owner, {}).setdefault(fmt, {}).setdefault(name, []).append(path)
+    sequences: dict[str, SequenceSource] = {}
+    for owner, formats in groups.items():
+        seq = sequences[owner] = SequenceSource(owner)
+        for fmt, sets in formats.items():
+            chosen = sets.get(owner) or (next(iter(sets.values())) if len(sets) == 1 else None)
+            if chosen is None:
+                raise UsageError(
+                    f"sequence {owner}: several {fmt} bags ({', '.join(sorted(sets))}) and none named {owner}; "
+                    "convert one of them directly"
+                )
+            # Split files are read together in part order; a bag directory stands alone.
+            parts = tuple(sorted(chosen, key=_split_index)) if all(p.is_file() for p in chosen) else (chosen[0],)
+            seq.bags[fmt] = BagSource(fmt, parts)
+    return sequences
+
+
+def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicMap) -> Path | None:
+    """The pose file in (or one level below) the sequence's own directories, else right in one
+    of the ``far`` directories around them (never in a sibling's subdirectory)."""
     filename = topics.reference_path(name)
-    for place in places:
-        for candidate in [place / filename, *sorted(place.glob(f"*/{filename}"))]:
-            if candidate.is_file():
-                return candidate
+    candidates = [c for place in near for c in [place / filename, *sorted(place.glob(f"*/{filename}"))]]
+    for candidate in [*candidates, *(place / filename for place in far)]:
+        if candidate.is_file():
+            return candidate
     return None
 
 
@@ -125,16 +161,19 @@ def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) 
         found = _scan(src)
         is_one = (src / "metadata.yaml").is_file() or any(n == src.name for n, _, _ in found)
         single, home = (src.name if is_one else None), src
-    sequences: dict[str, SequenceSource] = {}
-    for name, fmt, path in found:
-        if single is None:  # SRC holds sequences: the top-level entry a bag sits in names it
-            top = src / path.relative_to(src).parts[0]
-            name = top.name if top.is_dir() else name
-        _add(sequences, single or name, fmt, path)
+    if single is not None:
+        sequences = _collect(found, lambda path, name: single)
+    else:
+        sequences = _collect(found, lambda path, name: _owner(src, path, name))
     for seq in sequences.values():
-        # A lone bag's pose file may sit a level or two up, beside the format directories.
-        places = [home, *list(home.parents)[:2]] if single else [home / seq.name, home]
-        seq.pose_file = _find_pose_file(seq.name, places, topics)
+        if single is not None:
+            # A lone bag's pose file may sit a level or two up, beside the format directories.
+            near, far = [home], list(home.parents)[:2]
+        else:
+            bag = seq.pick().paths[0]
+            near = [src / seq.name, *[p for p in bag.parents if src in p.parents][:3]]
+            far = [src, *list(src.parents)[:2]]
+        seq.pose_file = _find_pose_file(seq.name, near, far, topics)
     if names:
         unknown = [n for n in names if n not in sequences]
         if unknown:

@@ -80,6 +80,10 @@ class WheelStream:
                 "set [roles.wheels] joints in your --topics file"
             ) from None
         position = msg.position  # type: ignore[attr-defined]
+        if len(position) != len(names):
+            raise DataError(
+                f"{self.source}: a joint_states message names {len(names)} joints but has {len(position)} positions"
+            )
         self.stamps.append(header_seconds(msg))
         self.positions.append([float(position[i]) for i in index])
 
@@ -151,4 +155,9 @@ class OdomStream:
             "odom/linear_velocity": values[:, 7],
             "odom/angular_velocity": values[:, 8],
         }
-        return arrays, {"odom_messages": len(self.stamps), "odom_out_of_order": unordered}
+        counts = {
+            "odom_messages": len(self.stamps),
+            "odom_duplicate_stamps": int((~keep).sum()),
+            "odom_out_of_order": unordered,
+        }
+        return arrays, counts

@@ -9,7 +9,6 @@ caught on read.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from collections.abc import Mapping
@@ -232,8 +231,10 @@ class SequenceFile:
         out: dict[str, Any] = {}
         for key, value in self._file.attrs.items():
             if isinstance(value, str) and value[:1] in "[{":
-                with contextlib.suppress(json.JSONDecodeError):
+                try:
                     value = json.loads(value)
+                except json.JSONDecodeError:
+                    raise DataError(f"{self.path}: attribute {key} is corrupt; convert the sequence again") from None
             out[key] = value.item() if isinstance(value, np.generic) else value
         return out
 

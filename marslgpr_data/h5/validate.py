@@ -24,7 +24,10 @@ def write_checksum(written: Path, final: Path) -> None:
     """Write ``final``'s ``.sha256`` file (sha256sum format) for the bytes now at ``written``."""
     target = sidecar(final)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
-    tmp.write_text(f"{sha256(written)}  {final.name}\n", encoding="utf-8")
+    with tmp.open("w", encoding="utf-8") as f:
+        f.write(f"{sha256(written)}  {final.name}\n")
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, target)
 
 
@@ -32,7 +35,10 @@ def check_sidecar(path: Path) -> list[str]:
     checksum = sidecar(path)
     if not checksum.is_file():
         return [f"{path}: no {checksum.name}: the conversion did not finish; convert it again"]
-    expected = checksum.read_text(encoding="utf-8").split()[0]
+    try:
+        expected = checksum.read_text(encoding="utf-8").split()[0]
+    except (OSError, UnicodeDecodeError, IndexError):
+        return [f"{path}: {checksum.name} is empty or unreadable: the conversion did not finish; convert it again"]
     if sha256(path) != expected:
         return [f"{path}: sha256 differs from {checksum.name}: the file changed or is corrupt; convert it again"]
     return []
@@ -46,8 +52,8 @@ def _check_sources(path: Path, sources: list[dict], deep: bool) -> list[str]:
             continue  # moved or not kept: nothing to compare against (reported by `info`)
         stat = src.stat()
         changed = stat.st_size != source["size"] or stat.st_mtime_ns != source["mtime_ns"]
-        if deep and not changed:
-            changed = sha256(src) != source.get("sha256")
+        if deep and not changed and source.get("sha256"):  # converted with --no-checksums: nothing to compare
+            changed = sha256(src) != source["sha256"]
         if changed:
             problems.append(f"{path}: source {src} changed since conversion; convert it again")
     return problems
@@ -99,5 +105,9 @@ def validate_file(
     except OSError as exc:
         return [*problems, f"{path}: unreadable or corrupt ({exc}); convert it again"]
     if check_sources and isinstance(sources, str):
-        problems += _check_sources(path, json.loads(sources), deep)
+        try:
+            recorded = json.loads(sources)
+        except json.JSONDecodeError:
+            return [*problems, f"{path}: its 'sources' attribute is corrupt; convert it again"]
+        problems += _check_sources(path, recorded, deep)
     return problems
