@@ -25,6 +25,8 @@ from .manifest import FileEntry
 
 CHUNK = 1 << 16
 """Bytes per write: small, so a dropped connection loses little of what arrived."""
+REPORT_EVERY = 1 << 22
+"""Progress is reported every 4 MiB: per chunk, a progress display would cost more than the copy."""
 _CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+|\*)")
 
 
@@ -127,13 +129,16 @@ def fetch_once(
             digest, written, mode = hashlib.sha256(), 0, "wb"
             meta.write_text(json.dumps({**_validator(response), "size": entry.size, "url": url}))
         on_bytes(written)
+        reported = written
         try:
             with part.open(mode) as out:
                 for chunk in response.iter_content(CHUNK):
                     out.write(chunk)
                     digest.update(chunk)
                     written += len(chunk)
-                    on_bytes(written)
+                    if written - reported >= REPORT_EVERY:
+                        on_bytes(written)
+                        reported = written
                     if entry.size is not None and written > entry.size:
                         break
         except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
@@ -143,6 +148,7 @@ def fetch_once(
             raise OutputError(
                 f"{part}: cannot write ({exc.strerror or exc}); free space on the destination and run again to resume"
             ) from None
+    on_bytes(written)
     if entry.size is not None and written < entry.size:
         raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
     if written != entry.size or digest.hexdigest() != entry.sha256:
