@@ -69,4 +69,5 @@ def test_wheel_ships_the_manifests(tmp_path: Path) -> None:
     (wheel,) = tmp_path.glob("marslgpr_data-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "marslgpr_data/manifests/topics/marslgpr.toml" in names
+    assert "marslgpr_data/manifests/marslgpr.json" in names and "marslgpr_data/manifests/cmu-gpr.json" in names
     assert "marslgpr_data/synth/radar.py" in names
