@@ -67,7 +67,21 @@ def app() -> None:
     help="Also write the two ZED image topics (about 2.2 GB a minute per format).",
 )
 @click.option("--seed", default=0, show_default=True, help="Random seed; the same seed writes the same data.")
-def synth(out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, cameras: bool, seed: int) -> None:
+@click.option(
+    "--test-sequences",
+    type=int,
+    help="How many of the last sequences form the test split (default: one in eight, at least one of two).",
+)
+def synth(
+    out_dir: Path,
+    sequences: int,
+    duration: float,
+    sites: str,
+    fmt: str,
+    cameras: bool,
+    seed: int,
+    test_sequences: int | None,
+) -> None:
     """Write synthetic Mars-analog sequences into OUT_DIR as real ROS bags.
 
     Each sequence drives a simulated Husky over a fresh random site and records the topics of
@@ -89,17 +103,19 @@ def synth(out_dir: Path, sequences: int, duration: float, sites: str, fmt: str, 
             formats=formats,
             config=SynthConfig(duration_s=duration, cameras=cameras),
             seed=seed,
+            test_sequences=test_sequences,
             on_sequence=lambda plan, total: _task(progress, f"{plan.name} ({plan.site})", total),
         )
     finally:
         _stop(progress)
     table = Table(title=f"written to {out_dir}")
-    for column in ("sequence", "site", "duration", "files", "size"):
+    for column in ("sequence", "split", "site", "duration", "files", "size"):
         table.add_column(column)
     for entry in manifest["sequences"]:
         size = sum(f["size"] for f in entry["files"])
         table.add_row(
             entry["name"],
+            entry["split"],
             entry["synthetic"]["site"],
             f"{entry['synthetic']['duration_s']:g} s",
             str(len(entry["files"])),

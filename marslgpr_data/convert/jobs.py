@@ -26,6 +26,8 @@ class ConvertJob:
     params: ConvertParams
     topics: TopicMap
     dataset: str = "marslgpr"
+    split: str | None = None
+    """train, test or None: from the manifest that lists the sequence (see ``catalogue``)."""
     checksums: bool = True
     """Record each source's sha256 (reads every byte of the bag: a bag's images included)."""
 

@@ -6,6 +6,7 @@ never stops the others: its error is returned in its result and nothing of it is
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import queue
@@ -16,7 +17,8 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from ..errors import MarsLGPRError, UsageError
+from ..download.manifest import Manifest, load_manifest
+from ..errors import ConfigError, MarsLGPRError, UsageError
 from ..h5.schema import FORMAT_VERSION
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
@@ -56,7 +58,8 @@ def is_up_to_date(job: ConvertJob) -> bool:
     except (KeyError, TypeError, json.JSONDecodeError):
         return False
     same_run = attrs.get("source_format") == job.bag.format and bool(attrs.get("checksums")) == job.checksums
-    if not (same_sources and same_params and same_topics and same_run and attrs.get("dataset") == job.dataset):
+    same_catalogue = attrs.get("dataset") == job.dataset and (attrs.get("split") or None) == job.split
+    if not (same_sources and same_params and same_topics and same_run and same_catalogue):
         return False
     # The file was fully verified before its .sha256 was written: the same bytes are still valid.
     return not check_sidecar(job.output)
@@ -78,12 +81,44 @@ def plan_jobs(
     chosen = [seq for seq in found if fmt is None or fmt in seq.bags] if not sequences else found
     if not chosen:
         raise UsageError(f"{src}: no sequence has a {fmt} bag")
-    return [
-        ConvertJob(
-            seq.name, seq.pick(fmt), seq.pose_file, dest / f"{seq.name}.h5", params, topics, topics.name, checksums
+    catalogue = Catalogue.around(src, topics.name)
+    jobs = []
+    for seq in chosen:
+        dataset, split = catalogue.describe(seq.name)
+        output = dest / f"{seq.name}.h5"
+        jobs.append(
+            ConvertJob(seq.name, seq.pick(fmt), seq.pose_file, output, params, topics, dataset, split, checksums)
         )
-        for seq in chosen
-    ]
+    return jobs
+
+
+class Catalogue:
+    """Which dataset a sequence belongs to and its split, from the manifests that list it: a
+    ``manifest.json`` in or above SRC (written by synth, a mirror or ``manifest build``), else
+    the shipped manifest of the topic file's dataset."""
+
+    def __init__(self, manifests: list[Manifest], fallback: str) -> None:
+        self.manifests = manifests
+        self.fallback = fallback
+
+    @classmethod
+    def around(cls, src: Path, dataset: str) -> Catalogue:
+        found = []
+        start = src if src.is_dir() else src.parent
+        for place in [start, *list(start.parents)[:2]]:
+            if (place / "manifest.json").is_file():
+                with contextlib.suppress(ConfigError):
+                    found.append(load_manifest(place / "manifest.json"))
+        with contextlib.suppress(ConfigError):
+            found.append(load_manifest(dataset))
+        return cls(found, dataset)
+
+    def describe(self, sequence: str) -> tuple[str, str | None]:
+        for manifest in self.manifests:
+            for entry in manifest.sequences:
+                if entry.name == sequence:
+                    return manifest.dataset, entry.split
+        return self.fallback, None
 
 
 def _check_destination(dest: Path) -> None:

@@ -167,6 +167,7 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
             source["sha256"] = digest
     attrs = {
         "dataset": job.dataset,
+        "split": job.split or "",
         "sequence": job.name,
         "toolkit_version": __version__,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),

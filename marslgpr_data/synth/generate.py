@@ -48,19 +48,29 @@ class SequencePlan:
     site: str
     start: datetime
     index: int
+    split: str
 
 
-def plan_sequences(count: int, duration_s: float, sites: Sequence[str], seed: int) -> list[SequencePlan]:
-    """Names, sites and start times: January 2024 field days, as the real sequences are named.
+def default_test_count(count: int) -> int:
+    """About one test sequence in eight, as the paper's 4 test beside 35 training sequences."""
+    return 0 if count < 2 else max(1, round(count / 8))
 
-    Sites are used in the order given, round robin; each sequence gets a fresh random ground.
+
+def plan_sequences(
+    count: int, duration_s: float, sites: Sequence[str], seed: int, test_count: int | None = None
+) -> list[SequencePlan]:
+    """Names, sites, start times and splits: January 2024 field days, as the real sequences are
+    named. Sites are used in the order given, round robin; each sequence gets a fresh random
+    ground. The last ``test_count`` sequences form the test split (default: one in eight).
     """
+    tests = default_test_count(count) if test_count is None else test_count
     rng = np.random.default_rng([seed, 0x5EED])
     day = datetime(2024, 1, int(rng.integers(10, 16)), int(rng.integers(9, 12)), tzinfo=MDRS_TIMEZONE)
     start = day + timedelta(seconds=int(rng.integers(0, 3600)))
     plans = []
     for i in range(count):
-        plans.append(SequencePlan(start.strftime("%m-%d-%H-%M-%S"), sites[i % len(sites)], start, i))
+        split = "test" if i >= count - tests else "train"
+        plans.append(SequencePlan(start.strftime("%m-%d-%H-%M-%S"), sites[i % len(sites)], start, i, split))
         start += timedelta(seconds=int(duration_s + rng.integers(60, 900)))
         if start.hour >= 17:  # the field day is over: next morning
             start = (start + timedelta(days=1)).replace(hour=9) + timedelta(seconds=int(rng.integers(0, 3600)))
@@ -101,6 +111,7 @@ def synthesize(
     formats: Sequence[BagFormat | str] = (BagFormat.ROS1,),
     config: SynthConfig | None = None,
     seed: int = 0,
+    test_sequences: int | None = None,
     topics: TopicMap | None = None,
     on_sequence: Callable[[SequencePlan, int], Callable[[int], None] | None] | None = None,
 ) -> dict[str, Any]:
@@ -113,6 +124,8 @@ def synthesize(
     out_dir = Path(out_dir)
     if sequences < 1:
         raise UsageError(f"--sequences must be at least 1, not {sequences}")
+    if test_sequences is not None and not 0 <= test_sequences <= sequences:
+        raise UsageError(f"--test-sequences must lie between 0 and --sequences ({sequences}), not {test_sequences}")
     if not config.duration_s > 0:
         raise UsageError(f"--duration must be a positive number of seconds, not {config.duration_s:g}")
     if not sites:
@@ -138,7 +151,7 @@ def synthesize(
     entries = []
     staging: Path | None = None
     try:
-        for plan in plan_sequences(sequences, config.duration_s, sites, seed):
+        for plan in plan_sequences(sequences, config.duration_s, sites, seed, test_sequences):
             site = site_specs[plan.index % len(site_specs)]
             start_ns = int(plan.start.timestamp()) * 1_000_000_000
             seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
@@ -163,6 +176,7 @@ def synthesize(
             entries.append(
                 {
                     "name": plan.name,
+                    "split": plan.split,
                     "files": files,
                     "synthetic": {
                         "site": site.name,

@@ -1,0 +1,181 @@
+"""``SequenceDataset``: windows of k consecutive GPR traces and how far the rover moved."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..download.manifest import load_manifest
+from ..errors import DataError, UsageError
+from ..h5 import open_sequence
+from .filters import FilterChain, Step, resolve_filters
+from .windows import window_starts
+
+TARGETS = ("displacement", "step_displacement", "wheel_displacement")
+
+
+@dataclass
+class _Arrays:
+    """What a sequence contributes to windows; small enough to keep in memory."""
+
+    traces: np.ndarray
+    stamps: np.ndarray
+    steps: np.ndarray
+    wheel: np.ndarray
+    yaw: np.ndarray
+    valid: np.ndarray
+
+
+def _read(path: Path) -> _Arrays:
+    with open_sequence(path) as f:
+        return _Arrays(
+            traces=f.read("gpr/traces"),
+            stamps=f.read("gpr/stamps"),
+            steps=f.read("aligned/displacement"),
+            wheel=f.read("aligned/wheel_distance"),
+            yaw=f.read("aligned/yaw"),
+            valid=f.read("aligned/valid"),
+        )
+
+
+class SequenceDataset(Dataset):
+    """Windows of ``window`` consecutive stacked GPR traces from converted sequence files.
+
+    A sample is a dict: ``bscan`` (float32 tensor ``(window, 200)``, filtered), ``displacement``
+    (metres along the body x axis from the first to the last trace of the window),
+    ``step_displacement`` (``(window,)``: 0, then the step to each trace from the one before),
+    ``wheel_displacement`` (what the encoders say over the window), ``stamps``, ``yaw``,
+    ``sequence``, ``index`` (the window's first row in the file), ``valid`` (the reference covers
+    the window), and ``target`` (the one named by ``target``).
+
+    Windows never cross a sequence's end, a gap of more than ``max_gap_s`` in the GPR stream,
+    or (with ``require_reference``) a stretch where the reference is masked. Files are opened
+    lazily in each process (so DataLoader workers work under fork and spawn), each sequence's
+    arrays are read once, and filtered windows are cached unless ``cache_filtered=False``.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str | None = None,
+        sequences: Sequence[str] | None = None,
+        window: int = 10,
+        stride: int = 1,
+        filters: str | FilterChain | Sequence[Step] | None = "paper",
+        target: str = "displacement",
+        transforms: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        *,
+        max_gap_s: float = 1.0,
+        require_reference: bool = True,
+        manifest: str | Path | None = None,
+        cache_filtered: bool = True,
+    ) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DataError(f"{self.root}: no such directory of converted sequences; run `marslgpr-data convert` first")
+        if split not in (None, "train", "test"):
+            raise UsageError(f"split must be 'train', 'test' or None, not {split!r}")
+        if target not in TARGETS:
+            raise UsageError(f"target must be one of {', '.join(TARGETS)}, not {target!r}")
+        self.window, self.stride, self.target = window, stride, target
+        self.filters = resolve_filters(filters)
+        self.transforms = transforms
+        self.require_reference = require_reference
+        self.cache_filtered = cache_filtered
+        files = sorted(self.root.glob("*.h5"))
+        if not files:
+            raise DataError(f"{self.root}: no .h5 files; convert sequences into it with `marslgpr-data convert`")
+        splits = {}
+        names = {}
+        for path in files:
+            with open_sequence(path) as f:  # also refuses files of another format version
+                names[path] = f.sequence
+                splits[path] = f.attrs.get("split") or None
+        if manifest is not None:
+            listed = {s.name: s.split for s in load_manifest(manifest).sequences}
+            splits = {p: listed.get(n) for p, n in names.items()}
+        if sequences is not None:
+            known = {n: p for p, n in names.items()}
+            unknown = [s for s in sequences if s not in known]
+            if unknown:
+                raise UsageError(f"{self.root}: no sequence {', '.join(unknown)}; it has {', '.join(sorted(known))}")
+            chosen = [known[s] for s in sequences]
+        else:
+            chosen = files
+        if split is not None:
+            chosen = [p for p in chosen if splits[p] == split]
+        self.paths = chosen
+        self.sequences = [names[p] for p in chosen]
+        self.splits = {names[p]: splits[p] for p in chosen}
+        index = []
+        for k, path in enumerate(chosen):
+            with open_sequence(path) as f:
+                stamps = f.read("gpr/stamps")
+                valid = f.read("aligned/valid") if require_reference else np.ones(stamps.size, bool)
+            for start in window_starts(stamps, valid, window, stride, max_gap_s):
+                index.append((k, int(start)))
+        self._index = np.array(index, dtype=np.int64).reshape(-1, 2)
+        self._arrays: dict[int, _Arrays] = {}
+        self._filtered: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_arrays"], state["_filtered"] = {}, {}  # each worker reads its own
+        return state
+
+    def _sequence(self, k: int) -> _Arrays:
+        arrays = self._arrays.get(k)
+        if arrays is None:
+            arrays = self._arrays[k] = _read(self.paths[k])
+        return arrays
+
+    def bscan(self, i: int) -> np.ndarray:
+        """The filtered window ``i``, ``(window, 200)`` float32."""
+        cached = self._filtered.get(i)
+        if cached is not None:
+            return cached
+        k, start = self._index[i]
+        raw = self._sequence(int(k)).traces[start : start + self.window]
+        out = self.filters(raw) if self.filters else raw.astype(np.float32)
+        if self.cache_filtered:
+            self._filtered[i] = out
+        return out
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        i = int(i) % len(self)
+        k, start = (int(v) for v in self._index[i])
+        arrays = self._sequence(k)
+        rows = slice(start, start + self.window)
+        steps = arrays.steps[rows].copy()
+        steps[0] = 0.0
+        valid = bool(arrays.valid[rows].all())
+        wheel = arrays.wheel[rows]
+        sample = {
+            "bscan": torch.from_numpy(self.bscan(i)),
+            "displacement": torch.tensor(float(steps.sum()), dtype=torch.float32),
+            "step_displacement": torch.from_numpy(steps.astype(np.float32)),
+            "wheel_displacement": torch.tensor(float(wheel[-1] - wheel[0]), dtype=torch.float32),
+            "stamps": torch.from_numpy(arrays.stamps[rows].copy()),
+            "yaw": torch.from_numpy(arrays.yaw[rows].astype(np.float32)),
+            "sequence": self.sequences[k],
+            "index": start,
+            "valid": valid,
+        }
+        sample["target"] = sample[self.target]
+        return self.transforms(sample) if self.transforms is not None else sample
+
+    def windows_of(self, sequence: str) -> np.ndarray:
+        """Dataset indices of the windows of one sequence, in time order."""
+        k = self.sequences.index(sequence)
+        return np.flatnonzero(self._index[:, 0] == k)

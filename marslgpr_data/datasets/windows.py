@@ -1,0 +1,31 @@
+"""Which windows of k consecutive traces a sequence offers for training."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def window_starts(
+    stamps: np.ndarray, valid: np.ndarray, window: int, stride: int = 1, max_gap_s: float = 1.0
+) -> np.ndarray:
+    """First rows of the windows of ``window`` consecutive traces that stay inside the sequence,
+    never span a gap of more than ``max_gap_s`` between two traces, and cover only rows where
+    ``valid`` holds. Within each stretch of such windows, every ``stride``-th one is taken from
+    the stretch's start (so a gap does not shift the grid of the rest)."""
+    if window < 1 or stride < 1:
+        raise ValueError("window and stride must be at least 1")
+    n = stamps.size
+    if n < window:
+        return np.empty(0, dtype=np.int64)
+    bad_step = np.diff(stamps) > max_gap_s
+    invalid = np.concatenate([[0], np.cumsum(~np.asarray(valid, dtype=bool))])
+    breaks = np.concatenate([[0], np.cumsum(bad_step)])
+    starts = np.arange(n - window + 1)
+    ok = (invalid[starts + window] == invalid[starts]) & (breaks[starts + window - 1] == breaks[starts])
+    candidates = starts[ok]
+    if stride == 1 or candidates.size == 0:
+        return candidates.astype(np.int64)
+    run_start = np.concatenate([[True], np.diff(candidates) != 1])
+    run_id = np.cumsum(run_start) - 1
+    first_of_run = candidates[run_start][run_id]
+    return candidates[(candidates - first_of_run) % stride == 0].astype(np.int64)
