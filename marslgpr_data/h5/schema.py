@@ -198,6 +198,11 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[
         os.fsync(f.id.get_vfd_handle())
 
 
+def _plain(value: Any) -> Any:
+    """An attribute as Python would print it (not ``np.int64(0)``)."""
+    return value.item() if isinstance(value, np.generic) else value
+
+
 class SequenceFile:
     """Read access to one converted sequence; arrays are read on demand."""
 
@@ -213,7 +218,7 @@ class SequenceFile:
         if version != FORMAT_VERSION:
             self._file.close()
             raise DataError(
-                f"{self.path}: format version {version!r}, this toolkit reads version {FORMAT_VERSION}; "
+                f"{self.path}: format version {_plain(version)}, this toolkit reads version {FORMAT_VERSION}; "
                 "re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
             )
 
@@ -235,7 +240,7 @@ class SequenceFile:
                     value = json.loads(value)
                 except json.JSONDecodeError:
                     raise DataError(f"{self.path}: attribute {key} is corrupt; convert the sequence again") from None
-            out[key] = value.item() if isinstance(value, np.generic) else value
+            out[key] = _plain(value)
         return out
 
     @property

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 
 from ..checksums import sha256
-from .schema import FORMAT_VERSION, SCHEMA
+from .schema import FORMAT_VERSION, SCHEMA, _plain
 
 STRICT_STAMPS = ("imu/stamps", "wheels/stamps", "odom/stamps", "reference/stamps")
 """Streams whose duplicate stamps the converter removed: strictly increasing."""
@@ -77,7 +77,10 @@ def validate_file(
         with h5py.File(path, "r") as f:
             version = f.attrs.get("format_version")
             if version != FORMAT_VERSION:
-                return [*problems, f"{path}: format version {version!r}, expected {FORMAT_VERSION}; convert it again"]
+                return [
+                    *problems,
+                    f"{path}: format version {_plain(version)}, expected {FORMAT_VERSION}; convert it again",
+                ]
             lengths: dict[str, int] = {}
             for name, spec in SCHEMA.items():
                 if name not in f:

@@ -1,0 +1,113 @@
+"""SequenceDataset on files made by synth + convert."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from marslgpr_data import SequenceDataset
+from marslgpr_data.errors import DataError, UsageError
+from marslgpr_data.h5 import open_sequence
+
+
+def _windows(loader: DataLoader) -> dict[tuple[str, int], torch.Tensor]:
+    out = {}
+    for batch in loader:
+        for seq, index, bscan in zip(batch["sequence"], batch["index"].tolist(), batch["bscan"], strict=True):
+            out[(seq, index)] = bscan
+    return out
+
+
+def test_samples_have_the_documented_shapes_and_meaning(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world, split="train")
+    assert len(ds.sequences) == 3 and len(ds) > 100
+    sample = ds[len(ds) // 2]
+    assert sample["bscan"].shape == (10, 200) and sample["bscan"].dtype == torch.float32
+    assert sample["step_displacement"].shape == (10,) and sample["step_displacement"][0] == 0
+    assert torch.isclose(sample["displacement"], sample["step_displacement"].sum())
+    assert sample["target"] is sample["displacement"]
+    assert sample["stamps"].dtype == torch.float64 and torch.all(torch.diff(sample["stamps"]) > 0)
+    assert sample["valid"] and isinstance(sample["sequence"], str)
+    with open_sequence(h5_world / f"{sample['sequence']}.h5") as f:
+        steps = f.read("aligned/displacement")[sample["index"] + 1 : sample["index"] + 10]
+        wheel = f.read("aligned/wheel_distance")
+    assert float(sample["displacement"]) == pytest.approx(steps.sum(), abs=1e-5)
+    assert float(sample["wheel_displacement"]) == pytest.approx(
+        wheel[sample["index"] + 9] - wheel[sample["index"]], abs=1e-5
+    )
+
+
+def test_windows_stay_inside_one_sequence_and_splits_come_from_the_files(h5_world: Path) -> None:
+    train, test = SequenceDataset(h5_world, split="train"), SequenceDataset(h5_world, split="test")
+    assert set(train.sequences).isdisjoint(test.sequences) and len(test.sequences) == 1
+    everything = SequenceDataset(h5_world)
+    assert len(everything) == len(train) + len(test)
+    for name in everything.sequences:
+        with open_sequence(h5_world / f"{name}.h5") as f:
+            rows = f.length("gpr/stamps")
+        starts = [everything[i]["index"] for i in everything.windows_of(name)]
+        assert max(starts) + 10 <= rows
+
+
+def test_no_filter_gives_the_stored_traces(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world, split="test", filters=None)
+    sample = ds[3]
+    with open_sequence(h5_world / f"{sample['sequence']}.h5") as f:
+        raw = f.read("gpr/traces")[sample["index"] : sample["index"] + 10]
+    np.testing.assert_array_equal(sample["bscan"].numpy(), raw)
+    filtered = SequenceDataset(h5_world, split="test")[3]["bscan"]
+    assert not torch.equal(filtered, sample["bscan"])
+
+
+def test_an_epoch_with_two_workers_gets_exactly_the_single_process_windows(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world, split="train")
+    single = _windows(DataLoader(ds, batch_size=64, num_workers=0))
+    for context in ("fork", "spawn"):
+        multi = _windows(DataLoader(ds, batch_size=64, num_workers=2, multiprocessing_context=context))
+        assert multi.keys() == single.keys() and len(single) == len(ds)
+        for key, bscan in single.items():
+            assert torch.equal(bscan, multi[key])
+
+
+def test_caching_changes_nothing_and_transforms_apply(h5_world: Path) -> None:
+    cached = SequenceDataset(h5_world, split="test")
+    fresh = SequenceDataset(h5_world, split="test", cache_filtered=False)
+    for i in (0, 5, len(cached) - 1):
+        assert torch.equal(cached[i]["bscan"], fresh[i]["bscan"])
+        assert torch.equal(cached[i]["bscan"], cached[i]["bscan"])
+    flipped = SequenceDataset(h5_world, split="test", transforms=lambda s: {**s, "bscan": -s["bscan"]})
+    assert torch.equal(flipped[2]["bscan"], -cached[2]["bscan"])
+    wheel = SequenceDataset(h5_world, split="test", target="wheel_displacement")
+    assert wheel[2]["target"] is not None and torch.equal(wheel[2]["target"], wheel[2]["wheel_displacement"])
+
+
+def test_stride_and_window_length(h5_world: Path) -> None:
+    dense = SequenceDataset(h5_world, split="test", window=5)
+    sparse = SequenceDataset(h5_world, split="test", window=5, stride=3)
+    assert dense[0]["bscan"].shape == (5, 200)
+    assert len(dense) // 3 <= len(sparse) <= len(dense) // 3 + 3
+
+
+def test_clear_errors(h5_world: Path, tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="no such directory"):
+        SequenceDataset(tmp_path / "nowhere")
+    with pytest.raises(DataError, match=r"no \.h5 files"):
+        SequenceDataset(tmp_path)
+    with pytest.raises(UsageError, match="no sequence 01-01-00-00-00"):
+        SequenceDataset(h5_world, sequences=["01-01-00-00-00"])
+    old = tmp_path / "old"
+    old.mkdir()
+    source = sorted(h5_world.glob("*.h5"))[0]
+    shutil.copy(source, old / source.name)
+    with h5py.File(old / source.name, "r+") as f:
+        f.attrs["format_version"] = 0
+    with pytest.raises(
+        DataError, match=r"format version 0.*re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
+    ):
+        SequenceDataset(old)
