@@ -30,6 +30,8 @@ demo: $(VENV)/.installed
 	$(BIN)/marslgpr-data convert $(DEMO_DIR)/raw $(DEMO_DIR)/h5
 	$(BIN)/marslgpr-data validate $(DEMO_DIR)/h5
 	$(BIN)/marslgpr-data info $$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1)
+	$(BIN)/python -c "from marslgpr_data import SequenceDataset; ds = SequenceDataset('$(DEMO_DIR)/h5', split='train'); \
+	s = ds[0]; print(f'{len(ds)} training windows; first: bscan {tuple(s[\"bscan\"].shape)}, displacement {float(s[\"displacement\"]):.3f} m')"
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -n auto --dist loadfile -q

@@ -1,0 +1,108 @@
+"""Loader throughput over a full epoch, against one GPRFormer-sized training step.
+
+On a directory of converted sequences (by default 35 synthetic 10-minute sequences, made with
+``marslgpr-data synth ... -n 35 --duration 600`` and ``convert``), this measures windows per
+second over one full epoch of the training split with the paper's filters, for 0 and 2
+workers, cold (a fresh dataset: files read, every window filtered) and cached (the second
+epoch of persistent workers). It then times one training step (forward, backward, Adam) of a
+model with GPRFormer's dimensions at batch 128 (a linear 200 -> 256 encoder, learned positions,
+six pre-norm transformer layers with four heads and an MLP ratio of 3, sequence pooling and a
+two-layer head) and prints how long the loader takes to deliver one batch, as a share of that
+step. The loader must not be what a training run waits on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from marslgpr_data import SequenceDataset
+
+
+class GPRFormerSized(nn.Module):
+    """A stand-in with GPRFormer's sizes (paper section III-B), for timing only."""
+
+    def __init__(self, window: int = 10, samples: int = 200, dim: int = 256, layers: int = 6, heads: int = 4) -> None:
+        super().__init__()
+        self.encode = nn.Linear(samples, dim)
+        self.position = nn.Parameter(torch.zeros(1, window, dim))
+        layer = nn.TransformerEncoderLayer(dim, heads, dim_feedforward=3 * dim, batch_first=True, norm_first=True)
+        self.transformer = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.pool = nn.Linear(dim, 1)
+        self.head = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(), nn.Dropout(0.1), nn.Linear(dim, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        tokens = self.transformer(self.encode(x) + self.position)
+        weights = torch.softmax(self.pool(tokens), dim=1)
+        return self.head((weights * tokens).sum(dim=1)).squeeze(-1)
+
+
+def model_step_seconds(batch: int = 128, repeats: int = 20) -> float:
+    torch.manual_seed(0)
+    model = GPRFormerSized()
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-4)
+    x, y = torch.randn(batch, 10, 200), torch.randn(batch)
+    for _ in range(3):  # warm-up
+        loss = nn.functional.mse_loss(model(x), y)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        loss = nn.functional.mse_loss(model(x), y)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    return (time.perf_counter() - start) / repeats
+
+
+def epoch(loader: DataLoader) -> tuple[int, float]:
+    start = time.perf_counter()
+    n = 0
+    for batch in loader:
+        n += len(batch["bscan"])
+    return n, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", type=Path, default=Path("/tmp/bench-loader/h5"))
+    parser.add_argument("--batch-size", type=int, default=128)
+    args = parser.parse_args()
+    rows = []
+    for workers in (0, 2):
+        dataset = SequenceDataset(args.root, split="train")
+        loader = DataLoader(
+            dataset, batch_size=args.batch_size, shuffle=True, num_workers=workers, persistent_workers=workers > 0
+        )
+        for label in ("cold", "cached"):
+            n, seconds = epoch(loader)
+            rows.append({"workers": workers, "epoch": label, "windows": n, "seconds": seconds})
+    step = model_step_seconds(args.batch_size)
+    print(
+        f"{len(dataset.sequences)} training sequences, {len(dataset)} windows, "
+        f"{os.cpu_count()} CPUs, torch {torch.__version__}"
+    )
+    print(f"GPRFormer-sized step at batch {args.batch_size}: {step * 1000:.1f} ms (forward, backward, Adam, CPU)")
+    print(f"{'workers':>7} {'epoch':>7} {'windows/s':>10} {'ms/batch':>9} {'loader/step':>12}")
+    for r in rows:
+        per_batch = r["seconds"] / (r["windows"] / args.batch_size)
+        r["ratio"] = per_batch / step
+        print(
+            f"{r['workers']:>7} {r['epoch']:>7} {r['windows'] / r['seconds']:10.0f} "
+            f"{per_batch * 1000:9.1f} {r['ratio']:12.3f}"
+        )
+    results = Path(__file__).with_name("results")
+    results.mkdir(exist_ok=True)
+    (results / "bench_loader.json").write_text(json.dumps({"step_s": step, "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
