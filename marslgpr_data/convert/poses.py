@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
-from .timeline import drop_repeated_stamps, header_seconds, sort_by_stamp
+from .timeline import header_seconds, in_time_order
 
 TUM_COLUMNS = "stamp x y z qx qy qz qw"
 
@@ -22,10 +22,8 @@ class Poses:
 
 
 def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
-    order, unordered = sort_by_stamp(stamps)
-    stamps, table = stamps[order], table[order]
-    keep = drop_repeated_stamps(stamps)
-    stamps, table = stamps[keep], table[keep]
+    rows = in_time_order(stamps, table, 7)
+    stamps, table = rows.stamps, rows.values
     quat = table[:, 3:7]
     norm = np.linalg.norm(quat, axis=1)
     if stamps.size == 0:
@@ -36,8 +34,8 @@ def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
         raise DataError(f"{source}: a reference pose has a zero quaternion; fix or remove it")
     counts = {
         "reference_poses": int(stamps.size),
-        "reference_out_of_order": unordered,
-        "reference_duplicates": int((~keep).sum()),
+        "reference_out_of_order": rows.out_of_order,
+        "reference_duplicates": rows.duplicates,
     }
     return Poses(stamps, table[:, :3], quat / norm[:, None], counts)
 

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import DataError
 from ..platform import Platform
 from ..topics import WHEEL_JOINTS
-from .timeline import drop_repeated_stamps, header_seconds, sort_by_stamp
+from .timeline import header_seconds, in_time_order
 
 
 def yaw_of(quaternions: np.ndarray) -> np.ndarray:
@@ -19,6 +19,16 @@ def yaw_of(quaternions: np.ndarray) -> np.ndarray:
     if len(quaternions) == 0:
         return np.empty(0)
     return np.unwrap(Rotation.from_quat(quaternions).as_euler("ZYX")[:, 0])
+
+
+def orientation_and_yaw(quaternions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit quaternions and their yaw; a zero quaternion (no orientation) becomes NaN."""
+    norm = np.linalg.norm(quaternions, axis=1, keepdims=True)
+    good = norm[:, 0] > 1e-9
+    unit = np.where(good[:, None], quaternions / np.where(good[:, None], norm, 1.0), np.nan)
+    yaw = np.full(len(quaternions), np.nan)
+    yaw[good] = yaw_of(unit[good])
+    return unit, yaw
 
 
 @dataclass
@@ -32,29 +42,19 @@ class ImuStream:
         self.values.append((q.x, q.y, q.z, q.w, w.x, w.y, w.z, a.x, a.y, a.z))
 
     def finish(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        stamps = np.array(self.stamps, dtype=np.float64)
-        values = np.array(self.values, dtype=np.float64).reshape(-1, 10)
-        order, unordered = sort_by_stamp(stamps)
-        stamps, values = stamps[order], values[order]
-        keep = drop_repeated_stamps(stamps)
-        stamps, values = stamps[keep], values[keep]
-        quat = values[:, :4]
-        norm = np.linalg.norm(quat, axis=1, keepdims=True)
-        good = norm[:, 0] > 1e-9
-        quat = np.where(good[:, None], quat / np.where(good[:, None], norm, 1.0), np.nan)
-        yaw = np.full(stamps.size, np.nan)
-        yaw[good] = yaw_of(quat[good])
+        rows = in_time_order(self.stamps, self.values, 10)
+        quat, yaw = orientation_and_yaw(rows.values[:, :4])
         arrays = {
-            "imu/stamps": stamps,
+            "imu/stamps": rows.stamps,
             "imu/orientation": quat,
             "imu/yaw": yaw,
-            "imu/angular_velocity": values[:, 4:7],
-            "imu/linear_acceleration": values[:, 7:10],
+            "imu/angular_velocity": rows.values[:, 4:7],
+            "imu/linear_acceleration": rows.values[:, 7:10],
         }
         counts = {
             "imu_messages": len(self.stamps),
-            "imu_duplicate_stamps": int((~keep).sum()),
-            "imu_out_of_order": unordered,
+            "imu_duplicate_stamps": rows.duplicates,
+            "imu_out_of_order": rows.out_of_order,
         }
         return arrays, counts
 
@@ -88,12 +88,8 @@ class WheelStream:
         self.positions.append([float(position[i]) for i in index])
 
     def finish(self, platform: Platform) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        stamps = np.array(self.stamps, dtype=np.float64)
-        position = np.array(self.positions, dtype=np.float64).reshape(-1, 4)
-        order, unordered = sort_by_stamp(stamps)
-        stamps, position = stamps[order], position[order]
-        keep = drop_repeated_stamps(stamps)
-        stamps, position = stamps[keep], position[keep]
+        rows = in_time_order(self.stamps, self.positions, 4)
+        stamps, position = rows.stamps, rows.values
         if self.units == "ticks":
             metres = position / platform.ticks_per_metre
         elif self.units == "radians":
@@ -120,8 +116,8 @@ class WheelStream:
         }
         counts = {
             "wheel_messages": len(self.stamps),
-            "wheel_duplicate_stamps": int((~keep).sum()),
-            "wheel_out_of_order": unordered,
+            "wheel_duplicate_stamps": rows.duplicates,
+            "wheel_out_of_order": rows.out_of_order,
         }
         return arrays, counts
 
@@ -138,26 +134,18 @@ class OdomStream:
         self.values.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w, twist.linear.x, twist.angular.z))
 
     def finish(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        stamps = np.array(self.stamps, dtype=np.float64)
-        values = np.array(self.values, dtype=np.float64).reshape(-1, 9)
-        order, unordered = sort_by_stamp(stamps)
-        stamps, values = stamps[order], values[order]
-        keep = drop_repeated_stamps(stamps)
-        stamps, values = stamps[keep], values[keep]
-        quat = values[:, 3:7]
-        good = np.linalg.norm(quat, axis=1) > 1e-9
-        yaw = np.full(stamps.size, np.nan)
-        yaw[good] = yaw_of(quat[good])
+        rows = in_time_order(self.stamps, self.values, 9)
+        _, yaw = orientation_and_yaw(rows.values[:, 3:7])
         arrays = {
-            "odom/stamps": stamps,
-            "odom/position": values[:, 0:3],
+            "odom/stamps": rows.stamps,
+            "odom/position": rows.values[:, 0:3],
             "odom/yaw": yaw,
-            "odom/linear_velocity": values[:, 7],
-            "odom/angular_velocity": values[:, 8],
+            "odom/linear_velocity": rows.values[:, 7],
+            "odom/angular_velocity": rows.values[:, 8],
         }
         counts = {
             "odom_messages": len(self.stamps),
-            "odom_duplicate_stamps": int((~keep).sum()),
-            "odom_out_of_order": unordered,
+            "odom_duplicate_stamps": rows.duplicates,
+            "odom_out_of_order": rows.out_of_order,
         }
         return arrays, counts

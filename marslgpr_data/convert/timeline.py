@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -21,3 +24,23 @@ def drop_repeated_stamps(stamps: np.ndarray) -> np.ndarray:
 def header_seconds(msg: object) -> float:
     stamp = msg.header.stamp  # type: ignore[attr-defined]
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+@dataclass(frozen=True)
+class Ordered:
+    """A stream's rows sorted by stamp with repeated stamps dropped, and what that took."""
+
+    stamps: np.ndarray
+    values: np.ndarray
+    duplicates: int
+    out_of_order: int
+
+
+def in_time_order(stamps: Sequence[float], values: Sequence[Sequence[float]], width: int) -> Ordered:
+    """Sort ``width``-wide rows by their stamps (stable) and keep the first row of each stamp."""
+    stamp_array = np.asarray(stamps, dtype=np.float64)
+    rows = np.asarray(values, dtype=np.float64).reshape(stamp_array.size, width)
+    order, unordered = sort_by_stamp(stamp_array)
+    stamp_array, rows = stamp_array[order], rows[order]
+    keep = drop_repeated_stamps(stamp_array)
+    return Ordered(stamp_array[keep], rows[keep], int((~keep).sum()), unordered)
