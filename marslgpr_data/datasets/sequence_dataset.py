@@ -123,13 +123,14 @@ class SequenceDataset(Dataset):
         self._index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self._arrays: dict[int, _Arrays] = {}
         self._filtered: dict[int, np.ndarray] = {}
+        self._window_row: dict[int, dict[int, int]] = {}
 
     def __len__(self) -> int:
         return len(self._index)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_arrays"], state["_filtered"] = {}, {}  # each worker reads its own
+        state["_arrays"], state["_filtered"], state["_window_row"] = {}, {}, {}  # each worker reads its own
         return state
 
     def _sequence(self, k: int) -> _Arrays:
@@ -138,17 +139,23 @@ class SequenceDataset(Dataset):
             arrays = self._arrays[k] = _read(self.paths[k])
         return arrays
 
+    def _filter(self, raw: np.ndarray) -> np.ndarray:
+        return self.filters(raw) if self.filters else raw.astype(np.float32)
+
     def bscan(self, i: int) -> np.ndarray:
         """The filtered window ``i``, ``(window, 200)`` float32."""
-        cached = self._filtered.get(i)
-        if cached is not None:
-            return cached
-        k, start = self._index[i]
-        raw = self._sequence(int(k)).traces[start : start + self.window]
-        out = self.filters(raw) if self.filters else raw.astype(np.float32)
-        if self.cache_filtered:
-            self._filtered[i] = out
-        return out
+        k, start = (int(v) for v in self._index[i])
+        traces = self._sequence(k).traces
+        if not self.cache_filtered:
+            return self._filter(traces[start : start + self.window])
+        windows = self._filtered.get(k)
+        if windows is None:
+            # All of a sequence's windows in one vectorised call: far cheaper than one by one.
+            starts = self._index[self._index[:, 0] == k, 1]
+            rows = starts[:, None] + np.arange(self.window)[None, :]
+            windows = self._filtered[k] = self._filter(traces[rows])
+            self._window_row[k] = {int(s): n for n, s in enumerate(starts)}
+        return windows[self._window_row[k][start]]
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         if not -len(self) <= i < len(self):
