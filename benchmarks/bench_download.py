@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 MB = 1 << 20
@@ -49,6 +50,7 @@ def main() -> None:
     parser.add_argument("--scratch", type=Path, default=Path("/tmp/bench-download"))
     parser.add_argument("--files", type=int, default=4)
     parser.add_argument("--size-mb", type=int, default=512)
+    parser.add_argument("--rounds", type=int, default=3, help="runs of each client; the best is reported")
     args = parser.parse_args()
     shutil.rmtree(args.scratch, ignore_errors=True)
     site = args.scratch / "site"
@@ -65,24 +67,30 @@ def main() -> None:
     )
     try:
         time.sleep(1.0)
-        rows = []
-        curl_dir = args.scratch / "curl"
-        curl_dir.mkdir()
         urls = [f"{url}/seq{i}/seq{i}.bag" for i in range(args.files)]
-        argv = ["curl", "-sSf"]
-        for i, u in enumerate(urls):
-            argv += ["-o", str(curl_dir / f"{i}.bag"), u]
-        rows.append(("curl (sequential)", _timed(argv)))
-        shutil.rmtree(curl_dir)
-        for jobs in (1, 4):
-            dest = args.scratch / f"dest-{jobs}"
-            seconds = _timed([cli, "download", "--mirror", url, "--dest", str(dest), "--jobs", str(jobs)])
-            rows.append((f"marslgpr-data --jobs {jobs}", seconds))
-            shutil.rmtree(dest)
+        clients: dict[str, Callable[[Path], list[str]]] = {
+            "curl (sequential)": lambda d: [
+                "curl",
+                "-sSf",
+                *[a for i, u in enumerate(urls) for a in ("-o", str(d / f"{i}.bag"), u)],
+            ],
+            "marslgpr-data --jobs 1": lambda d: [cli, "download", "--mirror", url, "--dest", str(d), "--jobs", "1"],
+            "marslgpr-data --jobs 4": lambda d: [cli, "download", "--mirror", url, "--dest", str(d), "--jobs", "4"],
+        }
+        times: dict[str, list[float]] = {name: [] for name in clients}
+        for _ in range(args.rounds):  # interleaved, so page cache and disk write-back hit all alike
+            for name, argv in clients.items():
+                dest = args.scratch / "dest"
+                dest.mkdir()
+                times[name].append(_timed(argv(dest)))
+                shutil.rmtree(dest)
+                os.sync()
+        rows = [(name, min(ts)) for name, ts in times.items()]
     finally:
         server.terminate()
         server.wait()
     print(f"{total / 1e9:.2f} GB in {args.files} files from {url} (python -m http.server), {os.cpu_count()} CPUs")
+    print(f"best of {args.rounds} interleaved runs each")
     print(f"{'client':<26} {'seconds':>8} {'MB/s':>8} {'vs curl':>8}")
     for name, seconds in rows:
         print(f"{name:<26} {seconds:8.2f} {total / 1e6 / seconds:8.0f} {rows[0][1] / seconds:8.2f}")

@@ -29,7 +29,7 @@ from rich.progress import (
 from rich.table import Table
 
 from . import __version__
-from .errors import MarsLGPRError, UsageError
+from .errors import MarsLGPRError, OutputError, UsageError
 from .platform import HUSKY
 
 stderr = Console(stderr=True)
@@ -361,7 +361,7 @@ def download(
             for column in ("file", "size", "on disk"):
                 table.add_column(column)
             for task in the_plan.tasks:
-                table.add_row(task.entry.path, _bytes(task.entry.size or 0), check_on_disk(task, record))
+                table.add_row(task.entry.path, _bytes(task.entry.size or 0), check_on_disk(task, record, verify=False))
             console.print(table)
             outcomes = the_plan.unpublished
             console.print(f"{len(the_plan.tasks)} files, {_bytes(the_plan.total_bytes)} in all")
@@ -393,8 +393,9 @@ def download(
         files[key][1] = done
 
     def on_outcome(task: Any, outcome: Any) -> None:
-        if task is not None and outcome.path in files:
-            progress.remove_task(files[outcome.path][0])
+        bar = files.pop(outcome.path, None)
+        if bar is not None:
+            progress.remove_task(bar[0])
 
     try:
         summary = run_download(
@@ -440,7 +441,10 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     from .download import build_manifest, write_manifest
 
     built = build_manifest(directory, base_url, dataset_name)
-    write_manifest(built, directory / "manifest.json")
+    try:
+        write_manifest(built, directory / "manifest.json")
+    except OSError as exc:
+        raise OutputError(f"{directory / 'manifest.json'}: cannot write ({exc.strerror or exc})") from None
     files = [f for s in built.sequences for f in s.files]
     click.echo(
         f"wrote {directory / 'manifest.json'}: {len(built.sequences)} sequences, {len(files)} files, "

@@ -21,6 +21,8 @@ class Faults:
     fail_first: dict[str, int] = field(default_factory=dict)
     """Path -> how many requests answer 500 before it works."""
     missing: set[str] = field(default_factory=set)
+    refuse_range: set[str] = field(default_factory=set)
+    """Paths that answer 416 to any Range request."""
     chunk_delay_s: float = 0.0
     stall_s: float = 0.0
 
@@ -75,6 +77,8 @@ class FileServer:
         if f.fail_first.get(rel, 0) > 0:
             f.fail_first[rel] -= 1
             return self._reply(h, rel, 500, b"try again")
+        if rel in f.refuse_range and h.headers.get("Range"):
+            return self._reply(h, rel, 416, b"range not satisfiable")
         data = path.read_bytes()
         if rel in f.corrupt:
             data = bytes([data[0] ^ 0xFF]) + data[1:]

@@ -104,3 +104,32 @@ def test_under_ddp_each_rank_reads_its_own_shard(h5_world: Path, tmp_path: Path)
     assert shards[0].isdisjoint(shards[1])
     assert len(shards[0] | shards[1]) == len(dm.train)
     assert abs(len(shards[0]) - len(shards[1])) <= 1
+
+
+def test_each_epoch_of_a_plain_loop_shuffles_anew_and_reproducibly(h5_world: Path) -> None:
+    def orders(seed: int) -> list[list[tuple[str, int]]]:
+        dm = MarsLGPRDataModule(h5_world, batch_size=4096, seed=seed, filters=None)
+        dm.setup("fit")
+        return [
+            list(zip(b["sequence"], b["index"].tolist(), strict=True))
+            for b in (next(iter(dm.train_dataloader())) for _ in range(2))
+        ]
+
+    first, again = orders(1), orders(1)
+    assert first[0] != first[1]  # epoch 2 is not epoch 1 again
+    assert first == again  # and the run is reproducible
+
+
+def test_no_validation_sequences_gives_an_empty_validation_loader(h5_world: Path) -> None:
+    dm = MarsLGPRDataModule(h5_world, val_sequences=0)
+    dm.setup("fit")
+    assert dm.val is None and dm.val_dataloader() == []
+
+
+def test_changing_a_sample_does_not_change_the_cache(h5_world: Path) -> None:
+    from marslgpr_data import SequenceDataset
+
+    ds = SequenceDataset(h5_world, split="test")
+    before = ds[1]["bscan"].clone()
+    ds[1]["bscan"].mul_(0)
+    assert torch.equal(ds[1]["bscan"], before)

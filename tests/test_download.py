@@ -320,3 +320,103 @@ def test_shipped_manifests_say_what_is_not_published(tmp_path: Path, capsys: pyt
     assert main(["download", "--dataset", "marslgpr", "--dest", str(tmp_path), "--split", "test"]) == 1
     err = capsys.readouterr().err
     assert err.count("error:") == 4 and "published yet" in err and not err.startswith("\n")
+
+
+def test_a_416_answer_restarts_the_file_cleanly(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.drop_after[bag] = 400_000
+    download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1))
+    server.faults.refuse_range.add(bag)
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert not summary.failed
+    assert [r.status for r in server.requests_for(bag)][-2:] == [416, 200]
+    _all_verified(server, dest)
+
+
+def test_a_garbled_part_record_restarts_instead_of_crashing(server: FileServer, tmp_path: Path) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.drop_after[bag] = 400_000
+    download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1))
+    (dest / f"{bag}.part.json").write_text("[1, 2")
+    assert not download(None, dest, mirror=server.url, policy=FAST).failed
+    assert server.requests_for(bag)[-1].status == 200 and server.requests_for(bag)[-1].range is None
+    _all_verified(server, dest)
+
+
+def test_an_unwritable_destination_is_one_error_line(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["download", "--mirror", server.url, "--dest", str(blocker / "dest")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and "cannot write" in err
+
+
+def test_dry_run_writes_nothing(server: FileServer, tmp_path: Path) -> None:
+    dest = tmp_path / "dest"
+    download(None, dest, mirror=server.url)
+    record = dest / ".marslgpr-download" / "verified.json"
+    record.unlink()
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--dry-run"]) == 0
+    assert not record.exists()
+
+
+def test_broken_and_updated_archives(tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    (site / "A.1").mkdir(parents=True)
+    archive = site / "A.1" / "A.1.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("A.1/version.txt", "1")
+    write_manifest(build_manifest(site, None, "cmu-gpr"), site / "manifest.json")
+    dest = tmp_path / "dest"
+    with FileServer(site) as srv:
+        assert not download(None, dest, mirror=srv.url).failed
+        assert (dest / "A.1" / "A.1" / "version.txt").read_text() == "1"
+        with zipfile.ZipFile(archive, "w") as zf:  # a new release of the archive
+            zf.writestr("A.1/version.txt", "2")
+        write_manifest(build_manifest(site, None, "cmu-gpr"), site / "manifest.json")
+        assert not download(None, dest, mirror=srv.url).failed
+        assert (dest / "A.1" / "A.1" / "version.txt").read_text() == "2"
+        data = bytearray(archive.read_bytes())
+        data[data.index(b"2")] = ord("3")  # breaks the member's CRC
+        archive.write_bytes(bytes(data))
+        write_manifest(build_manifest(site, None, "cmu-gpr"), site / "manifest.json")
+        summary = download(None, dest, mirror=srv.url)
+    (failure,) = summary.failed
+    assert "cannot unpack" in failure.message
+
+
+@pytest.mark.parametrize(
+    ("paths", "message"),
+    [
+        (["."], "refusing file path"),
+        ([".marslgpr-download/verified.json"], "refusing file path"),
+        (["C:evil.bag"], "refusing file path"),
+        (["a", "a/b"], "listed as a file and is also a directory"),
+    ],
+)
+def test_more_refused_manifest_paths(tmp_path: Path, paths: list[str], message: str) -> None:
+    from marslgpr_data.download import parse_manifest
+
+    files = [{"path": p, "size": 1, "sha256": "0" * 64, "kind": "bag"} for p in paths]
+    raw = {"format_version": 1, "dataset": "x", "sequences": [{"name": "s", "files": files}]}
+    with pytest.raises(ConfigError, match=message):
+        parse_manifest(raw, "m.json")
+    raw["sequences"][0]["files"] = [{"path": "ok.bag", "size": True, "sha256": "0" * 64, "kind": "bag"}]
+    with pytest.raises(ConfigError, match="size must be a byte count"):
+        parse_manifest(raw, "m.json")
+
+
+def test_a_mirror_url_without_a_scheme_is_a_clear_failure(server: FileServer, tmp_path: Path) -> None:
+    manifest = json.loads((server.root / "manifest.json").read_text())
+    manifest["mirrors"] = ["127.0.0.1:1/nowhere"]
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(manifest))
+    summary = download(path, tmp_path / "dest", policy=FAST)
+    assert summary.failed and all("MissingSchema" in o.message or "InvalidSchema" in o.message for o in summary.failed)
+
+
+def test_manifest_build_keeps_the_recorded_mirrors(server: FileServer) -> None:
+    rebuilt = build_manifest(server.root, None)
+    assert rebuilt.mirrors == (server.url,)

@@ -35,3 +35,9 @@ def test_windows_stay_inside_and_never_span_a_gap_or_a_masked_row(
         assert (s in every) == good
     assert set(starts) <= set(every)
     assert np.all(np.diff(starts) >= 1)
+
+
+def test_a_gap_restarts_the_stride_grid_even_for_one_trace_windows() -> None:
+    stamps = np.array([0.0, 0.6, 1.2, 5.0, 5.6, 6.2])  # a gap between rows 2 and 3
+    assert window_starts(stamps, np.ones(6, bool), window=1, stride=2).tolist() == [0, 2, 3, 5]
+    assert window_starts(stamps, np.ones(6, bool), window=2, stride=2).tolist() == [0, 3]

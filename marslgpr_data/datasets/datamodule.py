@@ -76,6 +76,11 @@ class MarsLGPRDataModule(_Base):
         self.train: SequenceDataset | None = None
         self.val: SequenceDataset | None = None
         self.test: SequenceDataset | None = None
+        self._setup_done: set[str] = set()
+        # One generator for the module: each call of train_dataloader() (each epoch of a plain
+        # loop) continues its stream and so shuffles anew, yet the run stays reproducible.
+        self._generator = torch.Generator().manual_seed(seed)
+        self._epoch = 0
 
     def _dataset(self, split: str | None = None, sequences: Sequence[str] | None = None) -> SequenceDataset:
         return SequenceDataset(
@@ -103,6 +108,7 @@ class MarsLGPRDataModule(_Base):
             train, val = split_validation(names, self.val_sequences, self.seed)
             self.train = self._dataset(sequences=train)
             self.val = self._dataset(sequences=val) if val else None
+            self._setup_done.add("fit")
         if stage in (None, "test", "predict") and self.test is None:
             self.test = self._dataset(split="test")
 
@@ -110,14 +116,16 @@ class MarsLGPRDataModule(_Base):
         """Under plain torch.distributed each rank reads its own shard; Lightning adds its own."""
         managed = getattr(self, "trainer", None) is not None
         if not managed and torch.distributed.is_available() and torch.distributed.is_initialized():
-            return DistributedSampler(dataset, shuffle=shuffle, seed=self.seed, drop_last=False)
+            sampler = DistributedSampler(dataset, shuffle=shuffle, seed=self.seed, drop_last=False)
+            sampler.set_epoch(self._epoch)  # a new shuffle each epoch, the same on every rank
+            return sampler
         return None
 
     def _loader(self, dataset: SequenceDataset | None, shuffle: bool) -> DataLoader:
         if dataset is None:
             raise UsageError("call setup() first (or there is no such split)")
         sampler = self._sampler(dataset, shuffle)
-        generator = torch.Generator().manual_seed(self.seed)
+        generator = self._generator if shuffle else None
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
@@ -130,9 +138,13 @@ class MarsLGPRDataModule(_Base):
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train, shuffle=True)
+        loader = self._loader(self.train, shuffle=True)
+        self._epoch += 1
+        return loader
 
-    def val_dataloader(self) -> DataLoader:
+    def val_dataloader(self) -> DataLoader | list:
+        if self.val is None and "fit" in self._setup_done:
+            return []  # no validation sequences (val_sequences=0, or a single training sequence)
         return self._loader(self.val, shuffle=False)
 
     def test_dataloader(self) -> DataLoader:

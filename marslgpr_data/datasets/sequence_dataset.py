@@ -155,7 +155,7 @@ class SequenceDataset(Dataset):
             rows = starts[:, None] + np.arange(self.window)[None, :]
             windows = self._filtered[k] = self._filter(traces[rows])
             self._window_row[k] = {int(s): n for n, s in enumerate(starts)}
-        return windows[self._window_row[k][start]]
+        return windows[self._window_row[k][start]].copy()  # a caller may change it in place
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         if not -len(self) <= i < len(self):

@@ -25,7 +25,8 @@ def window_starts(
     candidates = starts[ok]
     if stride == 1 or candidates.size == 0:
         return candidates.astype(np.int64)
-    run_start = np.concatenate([[True], np.diff(candidates) != 1])
+    # A new stretch where a window is missing, or (for one-trace windows) a gap lies between two.
+    run_start = np.concatenate([[True], (np.diff(candidates) != 1) | bad_step[candidates[:-1]]])
     run_id = np.cumsum(run_start) - 1
     first_of_run = candidates[run_start][run_id]
     return candidates[(candidates - first_of_run) % stride == 0].astype(np.int64)

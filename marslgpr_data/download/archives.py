@@ -41,7 +41,10 @@ def extract_zip(archive: Path, dest: Path) -> list[Path]:
         staging = dest / f".{archive.name}.extracting"
         shutil.rmtree(staging, ignore_errors=True)
         try:
-            zf.extractall(staging)
+            try:
+                zf.extractall(staging)
+            except (zipfile.BadZipFile, RuntimeError, NotImplementedError, EOFError) as exc:  # bad CRC, encrypted
+                raise DataError(f"{archive}: cannot unpack ({exc}); download it again or report the mirror") from None
             out = []
             for info in members:
                 if info.is_dir():

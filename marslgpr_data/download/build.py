@@ -68,7 +68,7 @@ def build_manifest(directory: Path, base_url: str | None, dataset: str | None = 
         "format_version": MANIFEST_FORMAT_VERSION,
         "dataset": dataset or (previous.dataset if previous else directory.name),
         **{k: v for k, v in info.items() if k not in ("generator",)},
-        "mirrors": [base_url.rstrip("/")] if base_url else [],
+        "mirrors": [base_url.rstrip("/")] if base_url else list(previous.mirrors if previous else []),
         "sequences": sequences,
     }
     return parse_manifest(raw, str(directory / "manifest.json"))

@@ -61,8 +61,30 @@ def _same_validator(saved: dict, response: requests.Response) -> bool:
 def _check(response: requests.Response, url: str) -> None:
     if response.status_code >= 500:
         raise RetryableError(f"{url}: HTTP {response.status_code}")
-    if response.status_code >= 400 and response.status_code != 416:
+    if response.status_code >= 400:
         raise NotFoundError(f"{url}: HTTP {response.status_code}")
+
+
+def _load_meta(meta: Path, part: Path) -> dict | None:
+    """The saved validator of a partial file, or None if there is none to trust."""
+    if not (meta.is_file() and part.is_file()):
+        return None
+    try:
+        saved = json.loads(meta.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return saved if isinstance(saved, dict) and (saved.get("etag") or saved.get("last_modified")) else None
+
+
+def _start_over(part: Path, meta: Path) -> None:
+    part.unlink(missing_ok=True)
+    meta.unlink(missing_ok=True)
+
+
+def _save_meta(meta: Path, content: dict) -> None:
+    tmp = meta.with_name(meta.name + ".tmp")
+    tmp.write_text(json.dumps(content))
+    os.replace(tmp, meta)
 
 
 def _hash_existing(path: Path) -> tuple[hashlib._Hash, int]:
@@ -90,18 +112,25 @@ def fetch_once(
     """
     part = target.with_name(target.name + ".part")
     meta = target.with_name(target.name + ".part.json")
-    saved = json.loads(meta.read_text()) if meta.is_file() and part.is_file() else None
+    saved = _load_meta(meta, part)  # without a validator a partial file cannot be trusted
     have = part.stat().st_size if saved is not None else 0
-    headers = {}
+    # Identity encoding: ranges and sizes then count the file's own bytes.
+    headers = {"Accept-Encoding": "identity"}
     if saved is not None and 0 < have < (entry.size or 0):
         headers["Range"] = f"bytes={have}-"
-        headers["If-Range"] = saved.get("etag") or saved.get("last_modified") or ""
+        headers["If-Range"] = saved.get("etag") or saved.get("last_modified")
     try:
         response = session.get(url, headers=headers, stream=True, timeout=policy.timeout_s)
     except (requests.ConnectionError, requests.Timeout) as exc:
         kind = "Timeout" if isinstance(exc, requests.Timeout) else "ConnectionError"
         raise RetryableError(f"{url}: {kind} ({str(exc).rsplit(':', 1)[-1].strip(' )')[:80]})") from None
+    except requests.RequestException as exc:  # a malformed URL, a redirect loop: another try won't help
+        raise NotFoundError(f"{url}: {type(exc).__name__} ({str(exc)[:80]})") from None
     with response:
+        if response.status_code == 416 and "Range" in headers:  # the part is no prefix of this file
+            response.close()
+            _start_over(part, meta)
+            return fetch_once(session, url, entry, target, policy, on_bytes)
         _check(response, url)
         resumed = False
         if response.status_code == 206 and saved is not None:
@@ -117,8 +146,7 @@ def fetch_once(
             )
             if not resumed:  # the server answered a range of something else: start over cleanly
                 response.close()
-                part.unlink(missing_ok=True)
-                meta.unlink(missing_ok=True)
+                _start_over(part, meta)
                 return fetch_once(session, url, entry, target, policy, on_bytes)
         elif response.status_code != 200:
             raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
@@ -127,7 +155,10 @@ def fetch_once(
             mode = "ab"
         else:
             digest, written, mode = hashlib.sha256(), 0, "wb"
-            meta.write_text(json.dumps({**_validator(response), "size": entry.size, "url": url}))
+            try:
+                _save_meta(meta, {**_validator(response), "size": entry.size, "url": url})
+            except OSError as exc:
+                raise OutputError(f"{meta}: cannot write ({exc.strerror or exc}); check the destination") from None
         on_bytes(written)
         reported = written
         try:
@@ -141,6 +172,8 @@ def fetch_once(
                         reported = written
                     if entry.size is not None and written > entry.size:
                         break
+        except requests.exceptions.ContentDecodingError as exc:
+            raise RetryableError(f"{url}: the server sent an undecodable body ({type(exc).__name__})") from None
         except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
             detail = str(exc).rsplit(":", 1)[-1].strip(" )'\"") or type(exc).__name__
             raise RetryableError(f"{url}: connection lost after {written} bytes ({detail})") from None
@@ -152,8 +185,7 @@ def fetch_once(
     if entry.size is not None and written < entry.size:
         raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
     if written != entry.size or digest.hexdigest() != entry.sha256:
-        part.unlink(missing_ok=True)
-        meta.unlink(missing_ok=True)
+        _start_over(part, meta)
         raise DataError(
             f"{url}: got {written} bytes with sha256 {digest.hexdigest()[:12]}..., expected {entry.size} bytes "
             f"with {entry.sha256[:12] if entry.sha256 else '?'}...; the file was not kept (a bad mirror?)"

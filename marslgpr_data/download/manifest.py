@@ -6,6 +6,7 @@ size and sha256. One JSON file per dataset in ``manifests/``; format documented 
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -60,10 +61,26 @@ class Manifest:
         return chosen
 
 
+STATE_DIR = ".marslgpr-download"
+"""The downloader's own state inside a destination; no manifest path may point into it."""
+
+
 def safe_relative(path: str, source: str) -> str:
-    """Refuse paths that are absolute or climb out of the destination."""
+    """Refuse paths that are absolute, climb out of the destination, name the destination
+    itself or the downloader's state, carry a drive letter or a NUL byte."""
     pure = PurePosixPath(path)
-    if not path or pure.is_absolute() or "\\" in path or ".." in pure.parts or path.startswith("~"):
+    bad = (
+        not path
+        or not pure.parts
+        or pure.is_absolute()
+        or "\\" in path
+        or "\0" in path
+        or ".." in pure.parts
+        or path.startswith("~")
+        or re.match(r"^[A-Za-z]:", path) is not None
+        or pure.parts[0] == STATE_DIR
+    )
+    if bad:
         raise ConfigError(f"{source}: refusing file path {path!r}: it must be relative and stay inside the destination")
     return pure.as_posix()
 
@@ -111,7 +128,7 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
             paths.add(path)
             size, digest, kind = entry.get("size"), entry.get("sha256"), entry.get("kind", "other")
             _require(
-                size is None or (isinstance(size, int) and size >= 0),
+                size is None or (isinstance(size, int) and not isinstance(size, bool) and size >= 0),
                 source,
                 f"{path}: size must be a byte count or null",
             )
@@ -124,6 +141,11 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
             _require(kind in FILE_KINDS, source, f"{path}: kind must be one of {', '.join(FILE_KINDS)}")
             files.append(FileEntry(path, size, digest, kind))
         sequences.append(SequenceEntry(name, split, tuple(files)))
+    folders = {str(parent) for path in paths for parent in PurePosixPath(path).parents}
+    clash = sorted(paths & folders)
+    _require(
+        not clash, source, f"{clash[0] if clash else ''} is listed as a file and is also a directory of other files"
+    )
     info = {k: v for k, v in raw.items() if k not in {"format_version", "dataset", "mirrors", "sequences"}}
     return Manifest(dataset, tuple(sequences), tuple(m.rstrip("/") for m in mirrors), info, source)
 
@@ -142,8 +164,8 @@ def load_manifest(name_or_path: str | Path) -> Manifest:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{path}: manifest not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: not a readable JSON manifest ({exc})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{path}: not a readable JSON manifest ({type(exc).__name__}: {str(exc)[:100]})") from None
     return parse_manifest(raw, str(path))
 
 

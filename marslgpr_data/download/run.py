@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import threading
+import zipfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -22,12 +23,10 @@ import requests
 
 from .. import __version__
 from ..checksums import sha256
-from ..errors import ConfigError, DataError, MarsLGPRError, UsageError
+from ..errors import ConfigError, DataError, MarsLGPRError, OutputError, UsageError
 from .archives import extract_zip
 from .fetch import RetryPolicy, fetch
-from .manifest import FileEntry, Manifest, load_manifest, parse_manifest
-
-STATE_DIR = ".marslgpr-download"
+from .manifest import STATE_DIR, FileEntry, Manifest, load_manifest, parse_manifest
 
 
 @dataclass(frozen=True)
@@ -170,13 +169,18 @@ class VerifiedRecord:
             os.replace(tmp, self.path)
 
 
-def check_on_disk(task: FileTask, record: VerifiedRecord) -> str:
-    """'ok' (present and verified), 'missing', 'partial' or 'corrupt'."""
+def check_on_disk(task: FileTask, record: VerifiedRecord, verify: bool = True) -> str:
+    """'ok' (present and verified), 'missing', 'partial' or 'corrupt'; with ``verify=False``
+    (a dry run) nothing is hashed or recorded and a file of the right size is 'unverified'."""
     if record.is_verified(task):
         return "ok"
     if not task.target.is_file():
         return "partial" if task.target.with_name(task.target.name + ".part").is_file() else "missing"
-    if task.target.stat().st_size == task.entry.size and sha256(task.target) == task.entry.sha256:
+    if task.target.stat().st_size != task.entry.size:
+        return "corrupt"
+    if not verify:
+        return "unverified"
+    if sha256(task.target) == task.entry.sha256:
         record.add(task)
         return "ok"
     return "corrupt"
@@ -217,8 +221,9 @@ def _needed_bytes(tasks: list[FileTask]) -> int:
 
 
 def _extract(task: FileTask, dest: Path) -> None:
+    """Unpack a verified archive once per version of it (the marker holds its sha256)."""
     done = dest / STATE_DIR / "extracted" / (task.entry.path + ".done")
-    if done.is_file():
+    if done.is_file() and done.read_text().strip() == task.entry.sha256:
         return
     extract_zip(task.target, task.target.parent)
     done.parent.mkdir(parents=True, exist_ok=True)
@@ -262,75 +267,85 @@ def download(
         report(None, outcome)
     if not the_plan.tasks:
         return summary
-    dest.mkdir(parents=True, exist_ok=True)
-    with destination_lock(dest):
-        record = VerifiedRecord(dest)
-        todo = []
-        for task in the_plan.tasks:
-            state = check_on_disk(task, record)
-            if state == "ok":
-                report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))
-            else:
-                if state == "corrupt":
-                    task.target.unlink()
-                todo.append(task)
-        needed = _needed_bytes(todo)
-        free = shutil.disk_usage(dest).free
-        if needed > free:
-            raise UsageError(
-                f"{dest}: {needed / 1e9:.2f} GB still to fetch but {free / 1e9:.2f} GB free; "
-                "free space or pick another --dest"
-            )
-        if on_start is not None:
-            on_start(the_plan, needed)
-        session = _session()
-        urls_of = {t.entry.path: [f"{base}/{quote(t.entry.path)}" for base in the_plan.base_urls] for t in todo}
-
-        def run(task: FileTask) -> FileOutcome:
-            try:
-                how = fetch(
-                    session,
-                    urls_of[task.entry.path],
-                    task.entry,
-                    task.target,
-                    policy,
-                    lambda n: on_bytes(task, n) if on_bytes else None,
-                )
-                record.add(task)
-                if task.entry.kind == "archive":
-                    _extract(task, dest)
-                return FileOutcome(
-                    task.entry.path, "resumed" if how == "resumed" else "downloaded", size=task.entry.size or 0
-                )
-            except MarsLGPRError as exc:
-                return FileOutcome(task.entry.path, "failed", str(exc))
-
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(run, task): task for task in todo}
-            for future in as_completed(futures):
-                report(futures[future], future.result())
-        for task in the_plan.tasks:  # archives already present still need unpacking once
-            if task.entry.kind == "archive" and task.target.is_file():
-                try:
-                    _extract(task, dest)
-                except DataError as exc:
-                    report(task, FileOutcome(task.entry.path, "failed", str(exc)))
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+        with destination_lock(dest):
+            _fetch_all(the_plan, dest, jobs, policy, report, on_start, on_bytes)
+    except OSError as exc:
+        raise OutputError(
+            f"{exc.filename or dest}: cannot write ({exc.strerror or exc}); pick a writable --dest"
+        ) from None
     return summary
 
 
+def _fetch_all(
+    the_plan: Plan,
+    dest: Path,
+    jobs: int,
+    policy: RetryPolicy,
+    report: OnOutcome,
+    on_start: OnStart | None,
+    on_bytes: OnBytes | None,
+) -> None:
+    """Under the destination's lock: skip what is verified, check space, fetch the rest."""
+    record = VerifiedRecord(dest)
+    todo = []
+    for task in the_plan.tasks:
+        state = check_on_disk(task, record)
+        if state == "ok":
+            report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))
+        else:
+            if state == "corrupt":
+                task.target.unlink()
+            todo.append(task)
+    needed = _needed_bytes(todo)
+    free = shutil.disk_usage(dest).free
+    if needed > free:
+        raise UsageError(
+            f"{dest}: {needed / 1e9:.2f} GB still to fetch but {free / 1e9:.2f} GB free; "
+            "free space or pick another --dest"
+        )
+    if on_start is not None:
+        on_start(the_plan, needed)
+    session = _session()
+    urls_of = {t.entry.path: [f"{base}/{quote(t.entry.path)}" for base in the_plan.base_urls] for t in todo}
+
+    def fetch_one(task: FileTask) -> FileOutcome:
+        progress = (lambda n: on_bytes(task, n)) if on_bytes else (lambda n: None)
+        try:
+            how = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress)
+            record.add(task)
+            if task.entry.kind == "archive":
+                _extract(task, dest)
+        except MarsLGPRError as exc:
+            return FileOutcome(task.entry.path, "failed", str(exc))
+        except (OSError, requests.RequestException, zipfile.BadZipFile, RuntimeError, NotImplementedError) as exc:
+            return FileOutcome(task.entry.path, "failed", f"{type(exc).__name__}: {exc}")
+        return FileOutcome(task.entry.path, "resumed" if how == "resumed" else "downloaded", size=task.entry.size or 0)
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(fetch_one, task): task for task in todo}
+        for future in as_completed(futures):
+            report(futures[future], future.result())
+    fetched = {t.entry.path for t in todo}
+    for task in the_plan.tasks:  # archives that were already here still need unpacking once
+        if task.entry.kind == "archive" and task.entry.path not in fetched and task.target.is_file():
+            try:
+                _extract(task, dest)
+            except (DataError, OSError) as exc:
+                report(task, FileOutcome(task.entry.path, "failed", str(exc)))
+
+
 def verify(dataset: str | Path | None, dest: str | Path, **select: object) -> Summary:
-    """Re-check every listed file on disk (size and sha256), fetching nothing."""
+    """Re-check every listed file on disk (size and sha256), fetching and writing nothing."""
     dest = Path(dest)
     the_plan = plan(dataset, dest, need_urls=False, **select)  # type: ignore[arg-type]
     summary = Summary(list(the_plan.unpublished))
-    record = VerifiedRecord(dest) if (dest / STATE_DIR).is_dir() else None
     for task in the_plan.tasks:
         if not task.target.is_file():
             summary.outcomes.append(FileOutcome(task.entry.path, "missing", "not on disk"))
         elif task.target.stat().st_size != task.entry.size or sha256(task.target) != task.entry.sha256:
             summary.outcomes.append(FileOutcome(task.entry.path, "corrupt", "size or sha256 differs from the manifest"))
         else:
-            if record is not None:
-                record.add(task)
             summary.outcomes.append(FileOutcome(task.entry.path, "ok", size=task.entry.size or 0))
     return summary
