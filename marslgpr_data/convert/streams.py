@@ -51,12 +51,7 @@ class ImuStream:
             "imu/angular_velocity": rows.values[:, 4:7],
             "imu/linear_acceleration": rows.values[:, 7:10],
         }
-        counts = {
-            "imu_messages": len(self.stamps),
-            "imu_duplicate_stamps": rows.duplicates,
-            "imu_out_of_order": rows.out_of_order,
-        }
-        return arrays, counts
+        return arrays, rows.counts("imu", len(self.stamps))
 
 
 @dataclass
@@ -114,12 +109,7 @@ class WheelStream:
             "wheels/linear_velocity": linear,
             "wheels/angular_velocity": angular,
         }
-        counts = {
-            "wheel_messages": len(self.stamps),
-            "wheel_duplicate_stamps": rows.duplicates,
-            "wheel_out_of_order": rows.out_of_order,
-        }
-        return arrays, counts
+        return arrays, rows.counts("wheel", len(self.stamps))
 
 
 @dataclass
@@ -143,9 +133,4 @@ class OdomStream:
             "odom/linear_velocity": rows.values[:, 7],
             "odom/angular_velocity": rows.values[:, 8],
         }
-        counts = {
-            "odom_messages": len(self.stamps),
-            "odom_duplicate_stamps": rows.duplicates,
-            "odom_out_of_order": rows.out_of_order,
-        }
-        return arrays, counts
+        return arrays, rows.counts("odom", len(self.stamps))

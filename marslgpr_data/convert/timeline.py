@@ -35,6 +35,14 @@ class Ordered:
     duplicates: int
     out_of_order: int
 
+    def counts(self, stream: str, messages: int) -> dict[str, int]:
+        """What was done to the stream, as the file's ``counts`` attribute records it."""
+        return {
+            f"{stream}_messages": messages,
+            f"{stream}_duplicate_stamps": self.duplicates,
+            f"{stream}_out_of_order": self.out_of_order,
+        }
+
 
 def in_time_order(stamps: Sequence[float], values: Sequence[Sequence[float]], width: int) -> Ordered:
     """Sort ``width``-wide rows by their stamps (stable) and keep the first row of each stamp."""
