@@ -101,33 +101,35 @@ class FileServer:
         h.send_header("Accept-Ranges", "bytes")
         if status == 206:
             h.send_header("Content-Range", f"bytes {start}-{len(data) - 1}/{len(data)}")
-        h.end_headers()
+        # Logged before any byte goes out, and counted before each write: a client that has
+        # the bytes can always find them in the log (no race with the test that reads it).
+        entry = Request(rel, status, wanted, 0)
+        self.log.append(entry)
         limit = f.drop_after.pop(rel, None)
-        sent = 0
+        h.end_headers()
         if f.stall_s:
             time.sleep(f.stall_s)
         try:
             for i in range(0, len(body), 65536):
                 piece = body[i : i + 65536]
-                if limit is not None and sent + len(piece) > limit:
-                    piece = piece[: limit - sent]
+                if limit is not None and entry.sent + len(piece) > limit:
+                    piece = piece[: limit - entry.sent]
+                    entry.sent += len(piece)
                     h.wfile.write(piece)
-                    sent += len(piece)
                     h.wfile.flush()
                     h.close_connection = True
                     h.connection.shutdown(2)
                     break
+                entry.sent += len(piece)
                 h.wfile.write(piece)
-                sent += len(piece)
                 if f.chunk_delay_s:
                     time.sleep(f.chunk_delay_s)
         except (BrokenPipeError, ConnectionResetError, OSError):
             pass
-        self.log.append(Request(rel, status, wanted, sent))
 
     def _reply(self, h: BaseHTTPRequestHandler, rel: str, status: int, body: bytes) -> None:
+        self.log.append(Request(rel, status, h.headers.get("Range"), len(body)))
         h.send_response(status)
         h.send_header("Content-Length", str(len(body)))
         h.end_headers()
         h.wfile.write(body)
-        self.log.append(Request(rel, status, h.headers.get("Range"), len(body)))

@@ -130,9 +130,11 @@ def test_rerun_is_cheap_and_overwrite_redoes(world: Path, tmp_path: Path) -> Non
     start = time.perf_counter()
     first = convert(world, tmp_path, fmt="ros1")
     first_s = time.perf_counter() - start
-    start = time.perf_counter()
-    second = convert(world, tmp_path, fmt="ros1")
-    second_s = time.perf_counter() - start
+    second_s = float("inf")
+    for _ in range(3):  # the skip changes nothing, so its best time is its cost without noise
+        start = time.perf_counter()
+        second = convert(world, tmp_path, fmt="ros1")
+        second_s = min(second_s, time.perf_counter() - start)
     assert [r.status for r in first] == ["converted"] * 2
     assert [r.status for r in second] == ["skipped"] * 2
     assert second_s < 0.05 * first_s, (first_s, second_s)
