@@ -17,6 +17,8 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+import h5py
+
 from ..download.manifest import Manifest, load_manifest
 from ..errors import ConfigError, MarsLGPRError, UsageError
 from ..h5.schema import FORMAT_VERSION
@@ -36,8 +38,6 @@ def is_up_to_date(job: ConvertJob) -> bool:
     """The output exists, is valid, and was made from the same sources, parameters, format."""
     if not job.output.is_file():
         return False
-    import h5py
-
     try:
         with h5py.File(job.output, "r") as f:
             attrs = dict(f.attrs)

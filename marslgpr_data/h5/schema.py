@@ -22,6 +22,8 @@ import numpy as np
 from ..errors import DataError
 
 FORMAT_VERSION = 1
+CHUNK_BYTES = 1 << 18
+"""About 256 KiB a chunk: small enough to read one window's rows cheaply, big enough to compress."""
 STAMP = "seconds since the Unix epoch (sensor header stamps)"
 
 
@@ -181,7 +183,8 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[
             if name not in arrays:
                 continue
             data = _check(name, arrays[name])
-            rows = max(1, min(len(data), max(1, (1 << 18) // max(1, data.itemsize * int(np.prod(spec.tail or (1,)))))))
+            row_bytes = data.itemsize * int(np.prod(spec.tail))
+            rows = max(1, min(len(data), CHUNK_BYTES // row_bytes))
             dataset = f.create_dataset(
                 name,
                 data=data,
