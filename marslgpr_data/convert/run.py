@@ -17,11 +17,9 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-import h5py
-
 from ..download.manifest import Manifest, load_manifest
-from ..errors import ConfigError, MarsLGPRError, UsageError
-from ..h5.schema import FORMAT_VERSION
+from ..errors import ConfigError, DataError, MarsLGPRError, UsageError
+from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
 from .jobs import ConvertJob, ConvertResult, fingerprint, source_files
@@ -39,24 +37,14 @@ def is_up_to_date(job: ConvertJob) -> bool:
     if not job.output.is_file():
         return False
     try:
-        with h5py.File(job.output, "r") as f:
-            attrs = dict(f.attrs)
-    except OSError:
+        with SequenceFile(job.output) as f:  # refuses another format version
+            attrs = f.attrs
+        recorded_sources = [{k: s[k] for k in ("path", "size", "mtime_ns")} for s in attrs["sources"]]
+        same_params = attrs["parameters"] == json.loads(json.dumps(job.params.to_dict()))
+        same_topics = attrs["topics"] == json.loads(json.dumps(job.topics.to_dict()))
+    except (DataError, KeyError, TypeError):
         return False
-    if attrs.get("format_version") != FORMAT_VERSION:
-        return False
-    try:
-        recorded_sources = json.loads(attrs["sources"])
-        recorded_params = json.loads(attrs["parameters"])
-    except (KeyError, TypeError, json.JSONDecodeError):
-        return False
-    current = fingerprint(source_files(job))
-    same_sources = [{k: s[k] for k in ("path", "size", "mtime_ns")} for s in recorded_sources] == current
-    same_params = recorded_params == json.loads(json.dumps(job.params.to_dict()))
-    try:
-        same_topics = json.loads(attrs["topics"]) == json.loads(json.dumps(job.topics.to_dict()))
-    except (KeyError, TypeError, json.JSONDecodeError):
-        return False
+    same_sources = recorded_sources == fingerprint(source_files(job))
     same_run = attrs.get("source_format") == job.bag.format and bool(attrs.get("checksums")) == job.checksums
     same_catalogue = attrs.get("dataset") == job.dataset and (attrs.get("split") or None) == job.split
     if not (same_sources and same_params and same_topics and same_run and same_catalogue):

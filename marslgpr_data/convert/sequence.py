@@ -17,6 +17,7 @@ from ..checksums import sha256
 from ..errors import DataError, MarsLGPRError, OutputError
 from ..h5 import write_sequence
 from ..h5.validate import validate_file, write_checksum
+from ..topics import REQUIRED_ROLES
 from .align import align
 from .gpr import clean_gpr
 from .jobs import ConvertJob, ConvertResult, Progress, fingerprint, source_files
@@ -27,7 +28,7 @@ from .timeline import header_seconds, sort_by_stamp
 
 def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
     topics = job.topics
-    wanted = {name: role for name, role in topics.roles.items() if name in ("gpr", "imu", "wheels", "odom")}
+    wanted = {name: role for name, role in topics.roles.items() if name in REQUIRED_ROLES}
     with BagReader(list(job.bag.paths)) as reader:
         available = reader.topics
         for name, role in wanted.items():

@@ -21,6 +21,8 @@ from ..errors import UsageError
 from ..topics import TopicMap
 
 FORMAT_PREFERENCE = ("ros2-sqlite", "ros1", "ros2-mcap", "mcap")
+FILE_FORMATS = {".bag": "ros1", ".mcap": "mcap", ".db3": "ros2-sqlite"}
+"""Bag files by suffix (a .db3 inside a ROS2 bag directory belongs to that directory)."""
 FORMAT_DIRS = {*FORMAT_PREFERENCE, "ros2", "bags", "bag"}
 """Directory names that say how a sequence is stored, never which sequence it is."""
 _SPLIT = re.compile(r"^(?P<name>.+?)(?:_\d+)?$")
@@ -90,12 +92,8 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
             continue
         if entry.is_dir() and depth < _MAX_DEPTH:
             found.extend(_scan(entry, depth + 1))
-        elif entry.suffix == ".bag":
-            found.append((_sequence_name(entry), "ros1", entry))
-        elif entry.suffix == ".mcap":
-            found.append((_sequence_name(entry), "mcap", entry))
-        elif entry.suffix == ".db3" and not (entry.parent / "metadata.yaml").exists():
-            found.append((_sequence_name(entry), "ros2-sqlite", entry))
+        elif entry.suffix in FILE_FORMATS:
+            found.append((_sequence_name(entry), FILE_FORMATS[entry.suffix], entry))
     return found
 
 
@@ -143,7 +141,7 @@ def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicM
 
 
 def _file_format(path: Path) -> str:
-    fmt = {".bag": "ros1", ".mcap": "mcap", ".db3": "ros2-sqlite"}.get(path.suffix)
+    fmt = FILE_FORMATS.get(path.suffix)
     if fmt is None:
         raise UsageError(f"{path}: not a bag (.bag, .mcap, .db3 or a ROS2 bag directory)")
     return fmt

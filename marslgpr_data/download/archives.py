@@ -5,9 +5,10 @@ from __future__ import annotations
 import shutil
 import stat
 import zipfile
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
-from ..errors import DataError
+from ..errors import ConfigError, DataError
+from .manifest import safe_relative
 
 MAX_RATIO = 200
 """An archive may unpack to at most this many times its own size (a zip bomb guard)."""
@@ -28,9 +29,10 @@ def extract_zip(archive: Path, dest: Path) -> list[Path]:
         members = zf.infolist()
         total = 0
         for info in members:
-            name = PurePosixPath(info.filename)
-            if name.is_absolute() or ".." in name.parts or "\\" in info.filename or info.filename.startswith("~"):
-                raise DataError(f"{archive}: refusing member {info.filename!r}: it would land outside {dest}")
+            try:
+                safe_relative(info.filename.rstrip("/") or ".", str(archive))
+            except ConfigError:
+                raise DataError(f"{archive}: refusing member {info.filename!r}: it would land outside {dest}") from None
             if stat.S_ISLNK(info.external_attr >> 16):
                 raise DataError(f"{archive}: refusing member {info.filename!r}: it is a link")
             if info.file_size > MAX_MEMBER_BYTES:

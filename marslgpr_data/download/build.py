@@ -9,24 +9,9 @@ from typing import Any
 
 from ..checksums import sha256
 from ..errors import UsageError
-from .manifest import MANIFEST_FORMAT_VERSION, Manifest, load_manifest, manifest_to_json, parse_manifest
+from .manifest import MANIFEST_FORMAT_VERSION, Manifest, file_kind, load_manifest, manifest_to_json, parse_manifest
 
 SKIP = {"manifest.json"}
-
-
-def file_kind(path: Path) -> str:
-    name = path.name
-    if name.endswith(("_poses.txt", ".tum")):
-        return "poses"
-    if name.endswith("_truth.npz"):
-        return "truth"
-    if name == "metadata.yaml":
-        return "bag-metadata"
-    if path.suffix in (".bag", ".mcap", ".db3"):
-        return "bag"
-    if name.endswith((".zip", ".tar.gz", ".tgz")):
-        return "archive"
-    return "other"
 
 
 def build_manifest(directory: Path, base_url: str | None, dataset: str | None = None) -> Manifest:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import requests
 
+from ..checksums import sha256_state
 from ..errors import DataError, OutputError
 from .manifest import FileEntry
 
@@ -87,14 +88,9 @@ def _save_meta(meta: Path, content: dict) -> None:
     os.replace(tmp, meta)
 
 
-def _hash_existing(path: Path) -> tuple[hashlib._Hash, int]:
-    digest = hashlib.sha256()
-    size = 0
-    with path.open("rb") as f:
-        while chunk := f.read(CHUNK):
-            digest.update(chunk)
-            size += len(chunk)
-    return digest, size
+def part_path(target: Path) -> Path:
+    """Where a file's bytes gather until it is verified."""
+    return target.with_name(target.name + ".part")
 
 
 def fetch_once(
@@ -110,7 +106,7 @@ def fetch_once(
     ``on_bytes`` is called with the bytes of this file on disk so far (it may go back to 0
     when a download restarts).
     """
-    part = target.with_name(target.name + ".part")
+    part = part_path(target)
     meta = target.with_name(target.name + ".part.json")
     saved = _load_meta(meta, part)  # without a validator a partial file cannot be trusted
     have = part.stat().st_size if saved is not None else 0
@@ -151,7 +147,7 @@ def fetch_once(
         elif response.status_code != 200:
             raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
         if resumed:
-            digest, written = _hash_existing(part)
+            digest, written = sha256_state(part)
             mode = "ab"
         else:
             digest, written, mode = hashlib.sha256(), 0, "wb"

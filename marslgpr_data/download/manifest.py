@@ -19,6 +19,22 @@ FILE_KINDS = ("bag", "bag-metadata", "poses", "truth", "archive", "other")
 SPLITS = ("train", "test")
 
 
+def file_kind(path: PurePosixPath | Path) -> str:
+    """The manifest kind of a file, from its name."""
+    name = path.name
+    if name.endswith(("_poses.txt", ".tum")):
+        return "poses"
+    if name.endswith("_truth.npz"):
+        return "truth"
+    if name == "metadata.yaml":
+        return "bag-metadata"
+    if path.suffix in (".bag", ".mcap", ".db3"):
+        return "bag"
+    if name.endswith((".zip", ".tar.gz", ".tgz")):
+        return "archive"
+    return "other"
+
+
 @dataclass(frozen=True)
 class FileEntry:
     path: str

@@ -25,7 +25,7 @@ from .. import __version__
 from ..checksums import sha256
 from ..errors import ConfigError, DataError, MarsLGPRError, OutputError, UsageError
 from .archives import extract_zip
-from .fetch import RetryPolicy, fetch
+from .fetch import RetryPolicy, fetch, part_path
 from .manifest import STATE_DIR, FileEntry, Manifest, load_manifest, parse_manifest
 
 
@@ -169,19 +169,22 @@ class VerifiedRecord:
             os.replace(tmp, self.path)
 
 
-def check_on_disk(task: FileTask, record: VerifiedRecord, verify: bool = True) -> str:
-    """'ok' (present and verified), 'missing', 'partial' or 'corrupt'; with ``verify=False``
-    (a dry run) nothing is hashed or recorded and a file of the right size is 'unverified'."""
-    if record.is_verified(task):
+def check_on_disk(task: FileTask, record: VerifiedRecord | None, verify: bool = True) -> str:
+    """'ok' (present and verified), 'missing', 'partial' or 'corrupt'. ``record`` spares hashing
+    a file verified before and remembers new verdicts; without it every file is hashed and
+    nothing is written. With ``verify=False`` (a dry run) nothing is hashed either, and a
+    file of the right size is 'unverified'."""
+    if record is not None and record.is_verified(task):
         return "ok"
     if not task.target.is_file():
-        return "partial" if task.target.with_name(task.target.name + ".part").is_file() else "missing"
+        return "partial" if part_path(task.target).is_file() else "missing"
     if task.target.stat().st_size != task.entry.size:
         return "corrupt"
     if not verify:
         return "unverified"
     if sha256(task.target) == task.entry.sha256:
-        record.add(task)
+        if record is not None:
+            record.add(task)
         return "ok"
     return "corrupt"
 
@@ -213,7 +216,7 @@ def destination_lock(dest: Path) -> Iterator[None]:
 def _needed_bytes(tasks: list[FileTask]) -> int:
     needed = 0
     for task in tasks:
-        part = task.target.with_name(task.target.name + ".part")
+        part = part_path(task.target)
         have = part.stat().st_size if part.is_file() else 0
         size = task.entry.size or 0
         needed += max(0, size - have) * (2 if task.entry.kind == "archive" else 1)  # archives unpack too
@@ -341,11 +344,14 @@ def verify(dataset: str | Path | None, dest: str | Path, **select: object) -> Su
     dest = Path(dest)
     the_plan = plan(dataset, dest, need_urls=False, **select)  # type: ignore[arg-type]
     summary = Summary(list(the_plan.unpublished))
+    why = {
+        "missing": "not on disk",
+        "partial": "not on disk (a download was interrupted)",
+        "corrupt": "size or sha256 differs from the manifest",
+        "ok": "",
+    }
     for task in the_plan.tasks:
-        if not task.target.is_file():
-            summary.outcomes.append(FileOutcome(task.entry.path, "missing", "not on disk"))
-        elif task.target.stat().st_size != task.entry.size or sha256(task.target) != task.entry.sha256:
-            summary.outcomes.append(FileOutcome(task.entry.path, "corrupt", "size or sha256 differs from the manifest"))
-        else:
-            summary.outcomes.append(FileOutcome(task.entry.path, "ok", size=task.entry.size or 0))
+        state = check_on_disk(task, None)
+        status = "missing" if state == "partial" else state
+        summary.outcomes.append(FileOutcome(task.entry.path, status, why[state], task.entry.size or 0))
     return summary

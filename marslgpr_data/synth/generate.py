@@ -30,6 +30,7 @@ import numpy as np
 from .. import __version__
 from ..bags import BagFormat
 from ..checksums import sha256
+from ..download.manifest import MANIFEST_FORMAT_VERSION, file_kind
 from ..errors import OutputError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
@@ -37,7 +38,6 @@ from .sequence import SynthConfig, simulate
 from .sites import SITES, get_site
 
 MANIFEST_NAME = "manifest.json"
-MANIFEST_FORMAT_VERSION = 1
 MDRS_TIMEZONE = timezone(timedelta(hours=-7), "MST")
 """Sequence names are the local time at the Mars Desert Research Station."""
 
@@ -91,16 +91,6 @@ def _check_output_dir(out_dir: Path) -> None:
         raise UsageError(f"{out_dir} is a file; give synth a new or empty directory")
     if out_dir.is_dir() and any(out_dir.iterdir()):
         raise UsageError(f"{out_dir} is not empty; give synth a new or empty directory (it never overwrites)")
-
-
-def _file_kind(path: Path) -> str:
-    if path.name.endswith("_poses.txt"):
-        return "poses"
-    if path.name.endswith("_truth.npz"):
-        return "truth"
-    if path.name == "metadata.yaml":
-        return "bag-metadata"
-    return "bag"
 
 
 def synthesize(
@@ -168,7 +158,7 @@ def synthesize(
                     "path": p.relative_to(out_dir).as_posix(),
                     "size": p.stat().st_size,
                     "sha256": sha256(p),
-                    "kind": _file_kind(p),
+                    "kind": file_kind(p),
                 }
                 for p in sorted(final.rglob("*"))
                 if p.is_file()
