@@ -9,7 +9,6 @@ wide. The defaults here are the physically right values; both stay parameters.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 
@@ -39,10 +38,6 @@ class Platform:
     def radians_per_tick(self) -> float:
         """Wheel rotation of one encoder tick."""
         return 1.0 / (self.ticks_per_metre * self.wheel_radius)
-
-    @property
-    def ticks_per_revolution(self) -> float:
-        return self.ticks_per_metre * 2.0 * math.pi * self.wheel_radius
 
 
 HUSKY = Platform()

@@ -39,7 +39,6 @@ class TopicMap:
     name: str
     roles: Mapping[str, TopicRole]
     reference_file: str
-    reference_format: str
     source: Path
     reference_topic: str | None = None
     """A ``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped`` topic to take the poses from instead."""
@@ -68,7 +67,7 @@ class TopicMap:
                 name: {"topic": r.topic, "msgtype": r.msgtype, "optional": r.optional, **dict(r.options)}
                 for name, r in sorted(self.roles.items())
             },
-            "reference": {"file": self.reference_file, "format": self.reference_format, "topic": self.reference_topic},
+            "reference": {"file": self.reference_file, "topic": self.reference_topic},
         }
 
 
@@ -119,7 +118,6 @@ def load_topics(path: str | Path | None = None) -> TopicMap:
         name=str(raw.get("name", source.stem)),
         roles=roles,
         reference_file=file,
-        reference_format=str(reference.get("format", "tum")),
         source=source,
         reference_topic=topic,
     )

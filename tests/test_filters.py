@@ -94,7 +94,7 @@ def test_a_flat_window_stays_finite() -> None:
 
 def test_chains_from_names_and_parameters() -> None:
     assert resolve_filters("paper").names() == ["background_removal", "dewow", "sec_gain", "wavelet_denoise"]
-    assert not resolve_filters(None)
+    assert resolve_filters(None).names() == []
     chain = resolve_filters(["dewow", ("sec_gain", {"a": 0.01, "t": 80})])
     x = np.random.default_rng(1).normal(size=(10, 200))
     np.testing.assert_allclose(chain(x), sec_gain(dewow(x), a=0.01, t=80).astype(np.float32), rtol=1e-6)

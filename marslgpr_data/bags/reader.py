@@ -81,14 +81,6 @@ class BagReader:
             for topic, conns in self._by_topic.items()
         }
 
-    @property
-    def size_bytes(self) -> int:
-        total = 0
-        for path in self.paths:
-            files = [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
-            total += sum(f.stat().st_size for f in files)
-        return total
-
     def messages(self, topics: Collection[str]) -> Iterator[tuple[str, int, object]]:
         """Yield ``(topic, log_time_ns, message)`` for the given topics, deserialized."""
         reader = self._reader

@@ -45,7 +45,7 @@ class BagWriter:
     ) -> None:
         self._writer.close()
 
-    def add_topic(self, topic: str, msgtype: str, frame_id: str = "") -> None:
+    def add_topic(self, topic: str, msgtype: str) -> None:
         """Declare a topic; its message definition is generated from the typestore."""
         if topic in self._connections:
             raise ValueError(f"topic {topic} declared twice in {self.path}")

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import ConvertParams
+from .timeline import sort_by_stamp
 
 KEPT, OUT_OF_RANGE, NOT_FINITE = 0, 1, 2
 OK, EMPTY, WRONG_LENGTH = 0, 1, 2
@@ -106,7 +107,9 @@ def stack_traces(
 
 
 def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertParams) -> GPRResult:
-    """The whole GPR step on one sequence's messages (already in stamp order)."""
+    """The whole GPR step on one sequence's messages, first put in stamp order (counted)."""
+    order, unordered = sort_by_stamp(stamps)
+    stamps, payloads = stamps[order], [payloads[i] for i in order]
     raw_stamps, raw, message, n, status = split_messages(stamps, payloads, params)
     reason = reasons(raw, params.gpr_bound_mv)
     keep = reason == KEPT
@@ -126,6 +129,7 @@ def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertPar
         "gpr_traces": int(stacked.shape[0]),
         "gpr_partial_stacks": int((count < params.stack).sum()),
         "gpr_dropped_stacks": groups_total - int(stacked.shape[0]),
+        "gpr_out_of_order": unordered,
     }
     return GPRResult(
         stamps=stack_stamps,

@@ -12,11 +12,8 @@ from ..platform import HUSKY, Platform
 class ConvertParams:
     gpr_bound_mv: float = 50.0
     """A raw trace with any sample beyond +-this (or not finite) is dropped (the paper's +-50 mV)."""
-    stack: int = 3
+    stack: int = HUSKY.gpr_stack
     """Consecutive raw traces averaged into one (the paper's stacks of three)."""
-    gpr_samples: int = 200
-    gpr_period_s: float = 0.2
-    """Trigger period of the GPR: spaces the traces of a multi-trace message back in time."""
     stack_gap_factor: float = 1.5
     """A stack never spans a gap longer than this many trigger periods."""
     max_reference_gap_s: float = 1.0
@@ -31,6 +28,15 @@ class ConvertParams:
             raise ValueError(f"the GPR bound must be positive, not {self.gpr_bound_mv:g} mV")
         if not (self.platform.wheel_radius > 0 and self.platform.wheel_separation > 0):
             raise ValueError("wheel radius and separation must be positive")
+
+    @property
+    def gpr_samples(self) -> int:
+        return self.platform.gpr_samples
+
+    @property
+    def gpr_period_s(self) -> float:
+        """Trigger period of the GPR: spaces the traces of a multi-trace message back in time."""
+        return 1.0 / self.platform.gpr_rate_hz
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)

@@ -23,7 +23,7 @@ from .gpr import clean_gpr
 from .jobs import ConvertJob, ConvertResult, Progress, fingerprint, source_files
 from .poses import Poses, PoseStream, read_tum
 from .streams import ImuStream, OdomStream, WheelStream
-from .timeline import header_seconds, sort_by_stamp
+from .timeline import header_seconds
 
 
 def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
@@ -73,7 +73,6 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
                 progress(done, total)
         if progress is not None:
             progress(done, total)
-        bag_size = reader.size_bytes
     return {
         "gpr_stamps": np.array(gpr_stamps, dtype=np.float64),
         "gpr_payloads": gpr_payloads,
@@ -81,7 +80,6 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
         "wheels": wheels,
         "odom": odom,
         "reference": reference if reference_topic is not None else None,
-        "bag_size": bag_size,
         "source": reader.name,
     }
 
@@ -106,11 +104,10 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         stamps = raw["gpr_stamps"]
         if stamps.size == 0:
             raise DataError(f"{raw['source']}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
-        order, gpr_unordered = sort_by_stamp(stamps)
-        gpr = clean_gpr(stamps[order], [raw["gpr_payloads"][i] for i in order], params)
+        gpr = clean_gpr(stamps, raw["gpr_payloads"], params)
         if gpr.stamps.size == 0:
             raise DataError(f"{raw['source']}: none of the {stamps.size} GPR messages holds a usable trace")
-        counts = dict(gpr.counts, gpr_out_of_order=gpr_unordered)
+        counts = dict(gpr.counts)
         if gpr.counts["gpr_wrong_length_messages"]:
             warnings.append(f"{gpr.counts['gpr_wrong_length_messages']} GPR messages of the wrong length dropped")
 

@@ -76,7 +76,6 @@ class MarsLGPRDataModule(_Base):
         self.train: SequenceDataset | None = None
         self.val: SequenceDataset | None = None
         self.test: SequenceDataset | None = None
-        self._setup_done: set[str] = set()
         # One generator for the module: each call of train_dataloader() (each epoch of a plain
         # loop) continues its stream and so shuffles anew, yet the run stays reproducible.
         self._generator = torch.Generator().manual_seed(seed)
@@ -108,7 +107,6 @@ class MarsLGPRDataModule(_Base):
             train, val = split_validation(names, self.val_sequences, self.seed)
             self.train = self._dataset(sequences=train)
             self.val = self._dataset(sequences=val) if val else None
-            self._setup_done.add("fit")
         if stage in (None, "test", "predict") and self.test is None:
             self.test = self._dataset(split="test")
 
@@ -143,7 +141,7 @@ class MarsLGPRDataModule(_Base):
         return loader
 
     def val_dataloader(self) -> DataLoader | list:
-        if self.val is None and "fit" in self._setup_done:
+        if self.val is None and self.train is not None:
             return []  # no validation sequences (val_sequences=0, or a single training sequence)
         return self._loader(self.val, shuffle=False)
 

@@ -106,13 +106,13 @@ class FilterChain:
         return cls.from_config(PAPER_ORDER)
 
     def __call__(self, traces: np.ndarray) -> np.ndarray:
+        """The filtered traces as float32 (the traces themselves for a chain without steps)."""
+        if not self.steps:
+            return np.asarray(traces, dtype=np.float32)
         out = np.asarray(traces, dtype=np.float64)
         for name, params in self.steps:
             out = FILTERS[name](out, **params)
         return out.astype(np.float32)
-
-    def __bool__(self) -> bool:
-        return bool(self.steps)
 
     def names(self) -> list[str]:
         return [name for name, _ in self.steps]

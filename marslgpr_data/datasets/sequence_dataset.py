@@ -139,21 +139,18 @@ class SequenceDataset(Dataset):
             arrays = self._arrays[k] = _read(self.paths[k])
         return arrays
 
-    def _filter(self, raw: np.ndarray) -> np.ndarray:
-        return self.filters(raw) if self.filters else raw.astype(np.float32)
-
     def bscan(self, i: int) -> np.ndarray:
         """The filtered window ``i``, ``(window, 200)`` float32."""
         k, start = (int(v) for v in self._index[i])
         traces = self._sequence(k).traces
         if not self.cache_filtered:
-            return self._filter(traces[start : start + self.window])
+            return self.filters(traces[start : start + self.window])
         windows = self._filtered.get(k)
         if windows is None:
             # All of a sequence's windows in one vectorised call: far cheaper than one by one.
             starts = self._index[self._index[:, 0] == k, 1]
             rows = starts[:, None] + np.arange(self.window)[None, :]
-            windows = self._filtered[k] = self._filter(traces[rows])
+            windows = self._filtered[k] = self.filters(traces[rows])
             self._window_row[k] = {int(s): n for n, s in enumerate(starts)}
         return windows[self._window_row[k][start]].copy()  # a caller may change it in place
 

@@ -74,9 +74,9 @@ def _session() -> requests.Session:
     return session
 
 
-def mirror_manifest(url: str, session: requests.Session | None = None) -> Manifest:
+def mirror_manifest(url: str) -> Manifest:
     """The manifest a mirror publishes at ``URL/manifest.json``."""
-    session = session or _session()
+    session = _session()
     where = url.rstrip("/") + "/manifest.json"
     try:
         response = session.get(where, timeout=30)
@@ -296,7 +296,13 @@ def _fetch_all(
     for task in the_plan.tasks:
         state = check_on_disk(task, record)
         if state == "ok":
-            report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))
+            try:
+                if task.entry.kind == "archive":  # unpacked once per version, even if fetched before
+                    _extract(task, dest)
+            except (DataError, OSError) as exc:
+                report(task, FileOutcome(task.entry.path, "failed", str(exc)))
+            else:
+                report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))
         else:
             if state == "corrupt":
                 task.target.unlink()
@@ -330,13 +336,6 @@ def _fetch_all(
         futures = {pool.submit(fetch_one, task): task for task in todo}
         for future in as_completed(futures):
             report(futures[future], future.result())
-    fetched = {t.entry.path for t in todo}
-    for task in the_plan.tasks:  # archives that were already here still need unpacking once
-        if task.entry.kind == "archive" and task.entry.path not in fetched and task.target.is_file():
-            try:
-                _extract(task, dest)
-            except (DataError, OSError) as exc:
-                report(task, FileOutcome(task.entry.path, "failed", str(exc)))
 
 
 def verify(dataset: str | Path | None, dest: str | Path, **select: object) -> Summary:

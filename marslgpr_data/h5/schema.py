@@ -158,8 +158,6 @@ SCHEMA: dict[str, DatasetSpec] = dict(
     ]
 )
 
-GROUPS = sorted({name.rsplit("/", 1)[0] for name in SCHEMA})
-
 
 def _check(name: str, array: np.ndarray) -> np.ndarray:
     spec = SCHEMA[name]

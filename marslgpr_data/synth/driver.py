@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 KIND_NORMAL, KIND_EMPTY, KIND_MULTI = 0, 1, 2
-MESSAGE_KINDS = ("normal", "empty", "multi")
 
 
 @dataclass(frozen=True)

@@ -98,7 +98,7 @@ class Radar:
         transmission = self._into_ground
         for k in range(depths.shape[0]):
             r = float(reflection_coefficient(eps[k], eps[k + 1]))
-            delay = self._surface_ns + 2.0 * ground.one_way_time(xy, depths[k])
+            delay = self._surface_ns + 2.0 * ground.one_way_time(xy, depths[k], depths)
             amp = self.settings.tx_amplitude_mv * transmission * r * self._path_loss(depths[k])
             out += self._wavelets(delay, amp)
             transmission *= 1.0 - r * r

@@ -173,9 +173,8 @@ class SyntheticSequence:
         carrying = counts > 0
         along_last = np.full(len(self.gpr), np.nan)
         along_last[carrying] = at_trace["along_track"][last[carrying]]
-        filled = np.where(carrying, along_last, np.nan)
-        previous = np.concatenate([[0.0], _ffill(filled)[:-1]])
-        displacement = np.where(carrying, filled - np.nan_to_num(previous), 0.0)
+        previous = np.concatenate([[0.0], _ffill(along_last)[:-1]])
+        displacement = np.where(carrying, along_last - np.nan_to_num(previous), 0.0)
         epoch = self.start_ns / 1e9
         return {
             "stamp": traj.t + epoch,

@@ -97,9 +97,11 @@ class Subsurface:
             depths[k] = np.maximum(depths[k], depths[k - 1] + 0.05)
         return depths
 
-    def one_way_time(self, xy: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """Vertical one-way travel time (ns) from the surface to ``depth`` below each point."""
-        tops = np.vstack([np.zeros(len(xy)), self.interface_depths(xy)])
+    def one_way_time(self, xy: np.ndarray, depth: np.ndarray, interfaces: np.ndarray | None = None) -> np.ndarray:
+        """Vertical one-way travel time (ns) from the surface to ``depth`` below each point;
+        ``interfaces`` are ``interface_depths(xy)`` when the caller has them already."""
+        interfaces = self.interface_depths(xy) if interfaces is None else interfaces
+        tops = np.vstack([np.zeros(len(xy)), interfaces])
         bottoms = np.vstack([tops[1:], np.full(len(xy), np.inf)])
         thickness = np.clip(depth[None, :], tops, bottoms) - tops
         return (thickness / self.velocities[:, None]).sum(axis=0)
