@@ -32,6 +32,24 @@ class _Arrays:
     valid: np.ndarray
 
 
+def catalogue(root: Path, manifest: str | Path | None = None) -> dict[str, tuple[Path, str | None]]:
+    """Every converted sequence under ``root``: its file and its split (the one recorded at
+    conversion, or the one ``manifest`` gives). Refuses files of another format version."""
+    if not root.is_dir():
+        raise DataError(f"{root}: no such directory of converted sequences; run `marslgpr-data convert` first")
+    files = sorted(root.glob("*.h5"))
+    if not files:
+        raise DataError(f"{root}: no .h5 files; convert sequences into it with `marslgpr-data convert`")
+    found = {}
+    for path in files:
+        with open_sequence(path) as f:
+            found[f.sequence] = (path, f.split)
+    if manifest is not None:
+        listed = {s.name: s.split for s in load_manifest(manifest).sequences}
+        found = {name: (path, listed.get(name)) for name, (path, _) in found.items()}
+    return found
+
+
 def _read(path: Path) -> _Arrays:
     with open_sequence(path) as f:
         return _Arrays(
@@ -77,8 +95,6 @@ class SequenceDataset(Dataset):
         cache_filtered: bool = True,
     ) -> None:
         self.root = Path(root)
-        if not self.root.is_dir():
-            raise DataError(f"{self.root}: no such directory of converted sequences; run `marslgpr-data convert` first")
         if split not in (None, "train", "test"):
             raise UsageError(f"split must be 'train', 'test' or None, not {split!r}")
         if target not in TARGETS:
@@ -88,33 +104,21 @@ class SequenceDataset(Dataset):
         self.transforms = transforms
         self.require_reference = require_reference
         self.cache_filtered = cache_filtered
-        files = sorted(self.root.glob("*.h5"))
-        if not files:
-            raise DataError(f"{self.root}: no .h5 files; convert sequences into it with `marslgpr-data convert`")
-        splits = {}
-        names = {}
-        for path in files:
-            with open_sequence(path) as f:  # also refuses files of another format version
-                names[path] = f.sequence
-                splits[path] = f.attrs.get("split") or None
-        if manifest is not None:
-            listed = {s.name: s.split for s in load_manifest(manifest).sequences}
-            splits = {p: listed.get(n) for p, n in names.items()}
+        known = catalogue(self.root, manifest)
         if sequences is not None:
-            known = {n: p for p, n in names.items()}
             unknown = [s for s in sequences if s not in known]
             if unknown:
                 raise UsageError(f"{self.root}: no sequence {', '.join(unknown)}; it has {', '.join(sorted(known))}")
-            chosen = [known[s] for s in sequences]
+            names = list(sequences)
         else:
-            chosen = files
+            names = sorted(known, key=lambda n: known[n][0])
         if split is not None:
-            chosen = [p for p in chosen if splits[p] == split]
-        self.paths = chosen
-        self.sequences = [names[p] for p in chosen]
-        self.splits = {names[p]: splits[p] for p in chosen}
+            names = [n for n in names if known[n][1] == split]
+        self.sequences = names
+        self.paths = [known[n][0] for n in names]
+        self.splits = {n: known[n][1] for n in names}
         index = []
-        for k, path in enumerate(chosen):
+        for k, path in enumerate(self.paths):
             with open_sequence(path) as f:
                 stamps = f.read("gpr/stamps")
                 valid = f.read("aligned/valid") if require_reference else np.ones(stamps.size, bool)

@@ -248,6 +248,11 @@ class SequenceFile:
     def sequence(self) -> str:
         return str(self._file.attrs["sequence"])
 
+    @property
+    def split(self) -> str | None:
+        """train, test, or None: the split recorded at conversion."""
+        return str(self._file.attrs.get("split", "")) or None
+
     def has(self, name: str) -> bool:
         return name in self._file
 
