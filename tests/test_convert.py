@@ -180,3 +180,19 @@ def test_format_doc_documents_every_dataset() -> None:
     for name, spec in SCHEMA.items():
         assert f"`{name}`" in doc, name
         assert spec.units.split()[0] in doc
+
+
+def test_a_sequence_no_manifest_lists_converts_skips_and_shows(
+    world: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # No manifest.json beside the bag: no dataset split is known, and the file records none.
+    name = load_manifest(world)["sequences"][0]["name"]
+    lone = tmp_path / "lone" / name
+    shutil.copytree(world / name / "ros1", lone / "ros1")
+    shutil.copy(world / name / f"{name}_poses.txt", lone)
+    (first,) = convert(lone, tmp_path / "h5")
+    (second,) = convert(lone, tmp_path / "h5")
+    assert (first.status, second.status) == ("converted", "skipped")
+    with open_sequence(first.output) as f:
+        assert f.split is None and f.attrs["split"] == ""
+    assert main(["info", str(first.output)]) == 0

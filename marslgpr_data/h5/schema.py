@@ -236,7 +236,7 @@ class SequenceFile:
     def attrs(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for key, value in self._file.attrs.items():
-            if isinstance(value, str) and value[:1] in "[{":
+            if isinstance(value, str) and value.startswith(("[", "{")):
                 try:
                     value = json.loads(value)
                 except json.JSONDecodeError:
