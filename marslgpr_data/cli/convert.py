@@ -52,7 +52,7 @@ from ._common import add_task, app, progress_messages, stderr, stop
     help="Record the sha256 of every source file (reads the whole bag, images included).",
 )
 @click.option("--gpr-bound", default=50.0, show_default=True, help="Drop a raw trace with a sample beyond +-this (mV).")
-@click.option("--stack", default=3, show_default=True, help="Consecutive raw traces averaged into one.")
+@click.option("--stack", default=HUSKY.gpr_stack, show_default=True, help="Consecutive raw traces averaged into one.")
 @click.option("--wheel-radius", default=HUSKY.wheel_radius, show_default=True, help="Wheel radius R, metres.")
 @click.option("--wheel-separation", default=HUSKY.wheel_separation, show_default=True, help="Track width W, metres.")
 def convert(
