@@ -3,22 +3,32 @@
 from __future__ import annotations
 
 import hashlib
+import threading
 from pathlib import Path
 
 _BLOCK = 1 << 22
 
 
-def sha256_state(path: Path) -> tuple[hashlib._Hash, int]:
-    """A sha256 hasher fed with the whole file, and the file's size (to go on hashing appended bytes)."""
+class HashCancelled(Exception):
+    """Hashing stopped because its ``stop`` event was set."""
+
+
+def sha256_state(path: Path, stop: threading.Event | None = None) -> tuple[hashlib._Hash, int]:
+    """A sha256 hasher fed with the whole file, and the file's size (to go on hashing appended bytes).
+
+    ``stop``, when set from another thread, ends the hashing within one block (``HashCancelled``).
+    """
     digest = hashlib.sha256()
     size = 0
     with Path(path).open("rb") as f:
         while chunk := f.read(_BLOCK):  # 4 MiB blocks: hashlib releases the GIL on large blocks
+            if stop is not None and stop.is_set():
+                raise HashCancelled(str(path))
             digest.update(chunk)
             size += len(chunk)
     return digest, size
 
 
-def sha256(path: Path) -> str:
+def sha256(path: Path, stop: threading.Event | None = None) -> str:
     """Hex sha256 of a file."""
-    return sha256_state(path)[0].hexdigest()
+    return sha256_state(path, stop)[0].hexdigest()

@@ -30,3 +30,7 @@ class DataError(MarsLGPRError):
 
 class OutputError(MarsLGPRError):
     """The output cannot be written (disk full, no permission); nothing partial is kept."""
+
+
+class BusyError(MarsLGPRError):
+    """Another run holds the destination (its lock); wait for it or pick another destination."""

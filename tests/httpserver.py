@@ -25,6 +25,10 @@ class Faults:
     """Paths that answer 416 to any Range request."""
     chunk_delay_s: float = 0.0
     stall_s: float = 0.0
+    stall_for: dict[str, float] = field(default_factory=dict)
+    """Path -> seconds of silence after the headers (``stall_s`` applies to every path)."""
+    no_length: set[str] = field(default_factory=set)
+    """Paths answered without Content-Length: the body ends when the connection closes."""
 
 
 @dataclass
@@ -95,7 +99,10 @@ class FileServer:
             status = 206
         body = data[start:]
         h.send_response(status)
-        h.send_header("Content-Length", str(len(body)))
+        if rel in f.no_length:
+            h.close_connection = True
+        else:
+            h.send_header("Content-Length", str(len(body)))
         h.send_header("ETag", etag)
         h.send_header("Last-Modified", modified)
         h.send_header("Accept-Ranges", "bytes")
@@ -107,8 +114,9 @@ class FileServer:
         self.log.append(entry)
         limit = f.drop_after.pop(rel, None)
         h.end_headers()
-        if f.stall_s:
-            time.sleep(f.stall_s)
+        stall = f.stall_for.get(rel, f.stall_s)
+        if stall:
+            time.sleep(stall)
         try:
             for i in range(0, len(body), 65536):
                 piece = body[i : i + 65536]

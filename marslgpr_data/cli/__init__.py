@@ -2,7 +2,8 @@
 
 Every command is a library function first; this module parses options, shows progress and
 turns a ``MarsLGPRError`` into one ``error: ...`` line and a non-zero exit code (1, or 2 for a
-usage error), never a traceback.
+usage error), never a traceback. Ctrl-C prints ``interrupted`` and exits 130 once the
+command has cleaned up; a second Ctrl-C exits at once (see ``marslgpr_data.interrupt``).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import sys
 
 import click
 
+from .. import interrupt
 from ..errors import MarsLGPRError
 from . import convert, download, synth  # noqa: F401  (each module registers its commands)
 from ._common import app, stderr
@@ -21,7 +23,8 @@ __all__ = ["app", "main"]
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     try:
-        code = app.main(args=argv, prog_name="marslgpr-data", standalone_mode=False)
+        with interrupt.handling_sigint():
+            code = app.main(args=argv, prog_name="marslgpr-data", standalone_mode=False)
     except MarsLGPRError as exc:
         stderr.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return exc.exit_code
@@ -39,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
     except (click.Abort, KeyboardInterrupt):
         stderr.print("interrupted", markup=False)
-        return 130
+        return interrupt.EXIT_CODE
     return code if isinstance(code, int) else 0
 
 

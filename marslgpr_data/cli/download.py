@@ -43,7 +43,8 @@ def download(
     Each file streams into NAME.part and resumes where it stopped (HTTP Range, checked against
     the server's ETag or Last-Modified); its size and sha256 are verified before it is renamed
     into place. Files already present and verified are skipped; connection errors and 5xx are
-    retried with backoff, then the next mirror is tried. Exits 1 if any file failed.
+    retried with backoff, then the next mirror is tried. Exits 1 if any file failed. Ctrl-C
+    stops at once, keeping each unfinished NAME.part for the next run to resume (exit 130).
     """
     from ..download import download as run_download
     from ..download import plan, verify
@@ -138,12 +139,17 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     """Write DIRECTORY/manifest.json listing every file below it with its size and sha256.
 
     Each top-level directory is one sequence. Splits and descriptions of an existing
-    manifest.json are kept. Serve DIRECTORY over HTTP and users can fetch it with
+    manifest.json are kept. A link to a file inside DIRECTORY is listed like that file; a
+    dangling link or a link to a directory is skipped with a warning; a link that leads
+    outside DIRECTORY is refused. Serve DIRECTORY over HTTP and users can fetch it with
     `marslgpr-data download --mirror URL --dest DIR`.
     """
     from ..download import build_manifest, write_manifest
 
-    built = build_manifest(directory, base_url, dataset_name)
+    def warn(message: str) -> None:
+        stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+
+    built = build_manifest(directory, base_url, dataset_name, on_warning=warn)
     try:
         write_manifest(built, directory / "manifest.json")
     except OSError as exc:

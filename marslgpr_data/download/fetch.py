@@ -9,18 +9,20 @@ cleanly. The finished file's size and sha256 are checked before it is renamed in
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import re
-import time
-from collections.abc import Callable
+import socket
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import requests
 
-from ..checksums import sha256_state
+from ..checksums import HashCancelled, sha256_state
 from ..errors import DataError, OutputError
 from .manifest import FileEntry
 
@@ -37,6 +39,56 @@ class RetryableError(Exception):
 
 class NotFoundError(Exception):
     """404 (or another 4xx): this mirror does not have the file."""
+
+
+class Cancelled(Exception):
+    """The run was interrupted: this file stopped where it was, its ``.part`` kept to resume."""
+
+
+class Transfers:
+    """The responses being read now, so that an interrupt can stop them from the main thread.
+
+    Setting ``cancelled`` alone would wait for the next chunk, which a stalled server may not
+    send for the whole read time-out; ``cancel`` also shuts the sockets down, which wakes the
+    threads blocked reading them.
+    """
+
+    def __init__(self) -> None:
+        self.cancelled = threading.Event()
+        self._lock = threading.Lock()
+        self._open: set[requests.Response] = set()
+
+    def check(self) -> None:
+        if self.cancelled.is_set():
+            raise Cancelled
+
+    @contextlib.contextmanager
+    def track(self, response: requests.Response) -> Iterator[None]:
+        with self._lock:
+            self._open.add(response)
+        try:
+            self.check()  # after registering: a cancel either sees this response or is seen here
+            yield
+        finally:
+            with self._lock:
+                self._open.discard(response)
+
+    def cancel(self) -> None:
+        self.cancelled.set()
+        with self._lock:
+            for response in self._open:
+                _shut_down(response)
+
+
+def _shut_down(response: requests.Response) -> None:
+    """Wake a thread blocked reading ``response``: its next read ends at once."""
+    connection = getattr(response.raw, "connection", None)
+    sock = getattr(connection, "sock", None)
+    if sock is None:
+        return
+    with contextlib.suppress(OSError):  # already closed
+        # The plain socket's shutdown, also for TLS: SSLSocket.shutdown would unwrap under the reader.
+        socket.socket.shutdown(sock, socket.SHUT_RDWR)
 
 
 @dataclass(frozen=True)
@@ -100,12 +152,15 @@ def fetch_once(
     target: Path,
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
+    transfers: Transfers | None = None,
 ) -> str:
-    """One attempt at ``url``; returns 'resumed' or 'fresh'. Raises on failure.
+    """One attempt at ``url``; returns 'resumed' or 'fresh'. Raises on failure, ``Cancelled``
+    once ``transfers`` is cancelled.
 
     ``on_bytes`` is called with the bytes of this file on disk so far (it may go back to 0
     when a download restarts).
     """
+    transfers = transfers or Transfers()
     part = part_path(target)
     meta = target.with_name(target.name + ".part.json")
     saved = _load_meta(meta, part)  # without a validator a partial file cannot be trusted
@@ -118,15 +173,16 @@ def fetch_once(
     try:
         response = session.get(url, headers=headers, stream=True, timeout=policy.timeout_s)
     except (requests.ConnectionError, requests.Timeout) as exc:
+        transfers.check()
         kind = "Timeout" if isinstance(exc, requests.Timeout) else "ConnectionError"
         raise RetryableError(f"{url}: {kind} ({str(exc).rsplit(':', 1)[-1].strip(' )')[:80]})") from None
     except requests.RequestException as exc:  # a malformed URL, a redirect loop: another try won't help
         raise NotFoundError(f"{url}: {type(exc).__name__} ({str(exc)[:80]})") from None
-    with response:
+    with response, transfers.track(response):
         if response.status_code == 416 and "Range" in headers:  # the part is no prefix of this file
             response.close()
             _start_over(part, meta)
-            return fetch_once(session, url, entry, target, policy, on_bytes)
+            return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
         _check(response, url)
         resumed = False
         if response.status_code == 206 and saved is not None:
@@ -143,11 +199,14 @@ def fetch_once(
             if not resumed:  # the server answered a range of something else: start over cleanly
                 response.close()
                 _start_over(part, meta)
-                return fetch_once(session, url, entry, target, policy, on_bytes)
+                return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
         elif response.status_code != 200:
             raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
         if resumed:
-            digest, written = sha256_state(part)
+            try:
+                digest, written = sha256_state(part, transfers.cancelled)
+            except HashCancelled:
+                raise Cancelled from None
             mode = "ab"
         else:
             digest, written, mode = hashlib.sha256(), 0, "wb"
@@ -155,29 +214,9 @@ def fetch_once(
                 _save_meta(meta, {**_validator(response), "size": entry.size, "url": url})
             except OSError as exc:
                 raise OutputError(f"{meta}: cannot write ({exc.strerror or exc}); check the destination") from None
-        on_bytes(written)
-        reported = written
-        try:
-            with part.open(mode) as out:
-                for chunk in response.iter_content(CHUNK):
-                    out.write(chunk)
-                    digest.update(chunk)
-                    written += len(chunk)
-                    if written - reported >= REPORT_EVERY:
-                        on_bytes(written)
-                        reported = written
-                    if entry.size is not None and written > entry.size:
-                        break
-        except requests.exceptions.ContentDecodingError as exc:
-            raise RetryableError(f"{url}: the server sent an undecodable body ({type(exc).__name__})") from None
-        except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
-            detail = str(exc).rsplit(":", 1)[-1].strip(" )'\"") or type(exc).__name__
-            raise RetryableError(f"{url}: connection lost after {written} bytes ({detail})") from None
-        except OSError as exc:
-            raise OutputError(
-                f"{part}: cannot write ({exc.strerror or exc}); free space on the destination and run again to resume"
-            ) from None
+        written = _stream(response, url, part, mode, digest, written, entry.size, on_bytes, transfers)
     on_bytes(written)
+    transfers.check()  # a cut connection may end the body early: that is no failure to retry
     if entry.size is not None and written < entry.size:
         raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
     if written != entry.size or digest.hexdigest() != entry.sha256:
@@ -191,6 +230,48 @@ def fetch_once(
     return "resumed" if resumed else "fresh"
 
 
+def _stream(
+    response: requests.Response,
+    url: str,
+    part: Path,
+    mode: str,
+    digest: hashlib._Hash,
+    written: int,
+    size: int | None,
+    on_bytes: Callable[[int], None],
+    transfers: Transfers,
+) -> int:
+    """Append the body to ``part`` (and to ``digest``); the bytes of the file on disk after."""
+    on_bytes(written)
+    reported = written
+    try:
+        with part.open(mode) as out:
+            for chunk in response.iter_content(CHUNK):
+                transfers.check()
+                out.write(chunk)
+                digest.update(chunk)
+                written += len(chunk)
+                if written - reported >= REPORT_EVERY:
+                    on_bytes(written)
+                    reported = written
+                if size is not None and written > size:
+                    break
+    except Cancelled:
+        raise
+    except requests.exceptions.ContentDecodingError as exc:
+        raise RetryableError(f"{url}: the server sent an undecodable body ({type(exc).__name__})") from None
+    except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
+        transfers.check()  # the main thread shut the socket down
+        detail = str(exc).rsplit(":", 1)[-1].strip(" )'\"") or type(exc).__name__
+        raise RetryableError(f"{url}: connection lost after {written} bytes ({detail})") from None
+    except OSError as exc:
+        transfers.check()
+        raise OutputError(
+            f"{part}: cannot write ({exc.strerror or exc}); free space on the destination and run again to resume"
+        ) from None
+    return written
+
+
 def fetch(
     session: requests.Session,
     urls: list[str],
@@ -198,20 +279,24 @@ def fetch(
     target: Path,
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
+    transfers: Transfers | None = None,
 ) -> str:
     """Fetch from the first mirror that works: retry connection errors and 5xx with backoff,
-    move on after a 404; a checksum mismatch is final (never retried forever)."""
+    move on after a 404; a checksum mismatch is final (never retried forever). Once
+    ``transfers`` is cancelled, stop (``Cancelled``) and try nothing more."""
+    transfers = transfers or Transfers()
     target.parent.mkdir(parents=True, exist_ok=True)
     reasons = []
     for url in urls:
         for attempt in range(policy.attempts):
+            transfers.check()
             try:
-                return fetch_once(session, url, entry, target, policy, on_bytes)
+                return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
             except NotFoundError as exc:
                 reasons.append(str(exc))
                 break
             except RetryableError as exc:
                 reasons.append(str(exc))
-                if attempt + 1 < policy.attempts:
-                    time.sleep(policy.backoff_s * 2**attempt)
+                if attempt + 1 < policy.attempts and transfers.cancelled.wait(policy.backoff_s * 2**attempt):
+                    raise Cancelled from None
     raise DataError(f"{entry.path}: every mirror failed ({'; '.join(reasons[-3:])})")

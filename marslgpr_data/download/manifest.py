@@ -15,6 +15,10 @@ from ..errors import ConfigError
 from ..resources import manifests_dir
 
 MANIFEST_FORMAT_VERSION = 1
+MAX_MANIFEST_BYTES = 16 << 20
+"""The most JSON a manifest may be (a file's entry takes about 150 bytes): a bound on time and memory."""
+MAX_ENTRIES = 100_000
+"""The most files (and the most sequences) a manifest may list."""
 FILE_KINDS = ("bag", "bag-metadata", "poses", "truth", "archive", "other")
 SPLITS = ("train", "test")
 
@@ -106,6 +110,17 @@ def _require(cond: bool, source: str, what: str) -> None:
         raise ConfigError(f"{source}: {what}; see docs/download.md for the manifest format")
 
 
+def _require_few(sequences: list[Any], source: str) -> None:
+    """Count before validating anything: a huge manifest is refused at once."""
+    files = sum(len(s["files"]) for s in sequences if isinstance(s, dict) and isinstance(s.get("files"), list))
+    for count, what in ((len(sequences), "sequences"), (files, "files")):
+        if count > MAX_ENTRIES:
+            raise ConfigError(
+                f"{source}: lists more than {MAX_ENTRIES} {what} ({count}), the most a manifest may; "
+                "split the dataset into several manifests"
+            )
+
+
 def parse_manifest(raw: Any, source: str) -> Manifest:
     _require(isinstance(raw, dict), source, "a manifest is a JSON object")
     _require(
@@ -121,6 +136,7 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
     )
     sequences_raw = raw.get("sequences")
     _require(isinstance(sequences_raw, list), source, "'sequences' must be a list")
+    _require_few(sequences_raw, source)
     sequences, names, paths = [], set(), set()
     for i, seq in enumerate(sequences_raw):
         where = f"sequence #{i}"
@@ -177,12 +193,35 @@ def load_manifest(name_or_path: str | Path) -> Manifest:
                 f"unknown dataset {name_or_path!r}; shipped: {', '.join(shipped)}, or give a manifest file"
             )
     try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
+        with path.open("rb") as f:
+            data = f.read(MAX_MANIFEST_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{path}: manifest not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+    except OSError as exc:
         raise ConfigError(f"{path}: not a readable JSON manifest ({type(exc).__name__}: {str(exc)[:100]})") from None
-    return parse_manifest(raw, str(path))
+    return manifest_from_bytes(data, str(path))
+
+
+def manifest_too_large(source: str) -> ConfigError:
+    return ConfigError(
+        f"{source}: larger than {MAX_MANIFEST_BYTES >> 20} MiB, the most a manifest may be; "
+        "split the dataset into several manifests"
+    )
+
+
+def manifest_from_bytes(data: bytes, source: str) -> Manifest:
+    """Parse a manifest's JSON, from a file or a mirror: the one way both are read.
+
+    ``data`` is at most ``MAX_MANIFEST_BYTES + 1`` bytes, read so by the caller: one byte more
+    than allowed is enough to refuse it.
+    """
+    if len(data) > MAX_MANIFEST_BYTES:
+        raise manifest_too_large(source)
+    try:
+        raw = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ConfigError(f"{source}: not a readable JSON manifest ({type(exc).__name__}: {str(exc)[:100]})") from None
+    return parse_manifest(raw, source)
 
 
 def manifest_to_json(manifest: Manifest) -> dict[str, Any]:

@@ -9,24 +9,37 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import queue
 import shutil
 import threading
-import zipfile
+import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
 import requests
+import urllib3
 
-from .. import __version__
+from .. import __version__, interrupt
+from ..atomic import write_atomically
 from ..checksums import sha256
-from ..errors import ConfigError, DataError, MarsLGPRError, OutputError, UsageError
-from .archives import extract_zip
-from .fetch import RetryPolicy, fetch, part_path
-from .manifest import STATE_DIR, FileEntry, Manifest, load_manifest, parse_manifest
+from ..errors import DataError, MarsLGPRError, OutputError, UsageError
+from .archives import Guard, extract_archive
+from .fetch import CHUNK, Cancelled, RetryPolicy, Transfers, fetch, part_path
+from .manifest import (
+    MAX_MANIFEST_BYTES,
+    STATE_DIR,
+    FileEntry,
+    Manifest,
+    load_manifest,
+    manifest_from_bytes,
+    manifest_too_large,
+)
+
+GRACE_S = 1.0
+"""After Ctrl-C, how long the files in flight get to stop and close their ``.part``."""
 
 
 @dataclass(frozen=True)
@@ -76,22 +89,33 @@ def _session() -> requests.Session:
 
 def mirror_manifest(url: str) -> Manifest:
     """The manifest a mirror publishes at ``URL/manifest.json``."""
-    session = _session()
     where = url.rstrip("/") + "/manifest.json"
     try:
-        response = session.get(where, timeout=30)
-    except requests.RequestException as exc:
+        with _session().get(where, timeout=30, stream=True) as response:
+            if response.status_code != 200:
+                raise UsageError(
+                    f"{where}: HTTP {response.status_code}; a mirror must publish manifest.json at its root"
+                )
+            if int(response.headers.get("Content-Length") or 0) > MAX_MANIFEST_BYTES:
+                raise manifest_too_large(where)
+            data = _read_at_most(response, MAX_MANIFEST_BYTES + 1)
+    except (requests.RequestException, urllib3.exceptions.HTTPError) as exc:
         raise UsageError(f"cannot reach the mirror {where} ({type(exc).__name__}); check the URL") from None
-    if response.status_code != 200:
-        raise UsageError(f"{where}: HTTP {response.status_code}; a mirror must publish manifest.json at its root")
-    try:
-        raw = response.json()
-    except ValueError:
-        raise ConfigError(f"{where}: not a JSON manifest") from None
-    manifest = parse_manifest(raw, where)
+    manifest = manifest_from_bytes(data, where)
     if not manifest.mirrors:
         manifest = Manifest(manifest.dataset, manifest.sequences, (url.rstrip("/"),), manifest.info, where)
     return manifest
+
+
+def _read_at_most(response: requests.Response, limit: int) -> bytes:
+    """The body, or its first ``limit`` bytes: never more is read, whatever the server sends."""
+    data = bytearray()
+    while len(data) < limit:
+        chunk = response.raw.read(min(CHUNK, limit - len(data)), decode_content=True)
+        if not chunk:
+            break
+        data += chunk
+    return bytes(data)
 
 
 def plan(
@@ -223,14 +247,43 @@ def _needed_bytes(tasks: list[FileTask]) -> int:
     return needed
 
 
-def _extract(task: FileTask, dest: Path) -> None:
-    """Unpack a verified archive once per version of it (the marker holds its sha256)."""
-    done = dest / STATE_DIR / "extracted" / (task.entry.path + ".done")
-    if done.is_file() and done.read_text().strip() == task.entry.sha256:
+def _read_marker(path: Path) -> dict:
+    try:
+        marker = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return marker if isinstance(marker, dict) else {}
+
+
+def _write_marker(path: Path, sha: str | None, files: set[str], complete: bool) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomically(path, json.dumps({"sha256": sha, "complete": complete, "files": sorted(files)}).encode())
+
+
+def _extract(task: FileTask, dest: Path, listed: frozenset[Path], stop: threading.Event | None = None) -> None:
+    """Unpack a verified archive once per version of it.
+
+    Its marker keeps the version and every file the archive unpacked, written before the first
+    is moved into place: a later version (or a run after a crash mid-way) may replace those
+    files, never one the manifest lists or one the archive did not bring.
+    """
+    marker = dest / STATE_DIR / "extracted" / (task.entry.path + ".done")
+    previous = _read_marker(marker)
+    if previous.get("complete") and previous.get("sha256") == task.entry.sha256:
         return
-    extract_zip(task.target, task.target.parent)
-    done.parent.mkdir(parents=True, exist_ok=True)
-    done.write_text(task.entry.sha256 or "")
+    owned = {str(p) for p in previous.get("files", []) if isinstance(p, str)}
+
+    def relative(paths: list[Path]) -> set[str]:
+        return {p.relative_to(dest).as_posix() for p in paths}
+
+    guard = Guard(
+        protected=listed,
+        owned=frozenset(dest / p for p in owned),
+        before_move=lambda paths: _write_marker(marker, task.entry.sha256, owned | relative(paths), False),
+        stop=stop,
+    )
+    extracted = extract_archive(task.target, task.target.parent, guard)
+    _write_marker(marker, task.entry.sha256, owned | relative(extracted), True)
 
 
 OnStart = Callable[[Plan, int], None]
@@ -292,13 +345,14 @@ def _fetch_all(
 ) -> None:
     """Under the destination's lock: skip what is verified, check space, fetch the rest."""
     record = VerifiedRecord(dest)
+    listed = frozenset(dest / f.path for s in the_plan.manifest.sequences for f in s.files)
     todo = []
     for task in the_plan.tasks:
         state = check_on_disk(task, record)
         if state == "ok":
             try:
                 if task.entry.kind == "archive":  # unpacked once per version, even if fetched before
-                    _extract(task, dest)
+                    _extract(task, dest, listed)
             except (DataError, OSError) as exc:
                 report(task, FileOutcome(task.entry.path, "failed", str(exc)))
             else:
@@ -318,24 +372,83 @@ def _fetch_all(
         on_start(the_plan, needed)
     session = _session()
     urls_of = {t.entry.path: [f"{base}/{quote(t.entry.path)}" for base in the_plan.base_urls] for t in todo}
+    transfers = Transfers()
 
     def fetch_one(task: FileTask) -> FileOutcome:
         progress = (lambda n: on_bytes(task, n)) if on_bytes else (lambda n: None)
         try:
-            how = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress)
+            how = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress, transfers)
             record.add(task)
             if task.entry.kind == "archive":
-                _extract(task, dest)
+                _extract(task, dest, listed, transfers.cancelled)
         except MarsLGPRError as exc:
             return FileOutcome(task.entry.path, "failed", str(exc))
-        except (OSError, requests.RequestException, zipfile.BadZipFile, RuntimeError, NotImplementedError) as exc:
+        except (OSError, requests.RequestException) as exc:
             return FileOutcome(task.entry.path, "failed", f"{type(exc).__name__}: {exc}")
         return FileOutcome(task.entry.path, "resumed" if how == "resumed" else "downloaded", size=task.entry.size or 0)
 
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(fetch_one, task): task for task in todo}
-        for future in as_completed(futures):
-            report(futures[future], future.result())
+    _run_parallel(todo, jobs, fetch_one, report, transfers)
+
+
+Result = tuple[FileTask, FileOutcome | BaseException]
+
+
+def _run_parallel(
+    tasks: list[FileTask],
+    jobs: int,
+    work: Callable[[FileTask], FileOutcome],
+    report: OnOutcome,
+    transfers: Transfers,
+) -> None:
+    """Run ``work`` on every task in ``jobs`` threads and report each outcome as it comes.
+
+    On Ctrl-C (or any error here) the transfers are cancelled, no new file starts, and the
+    threads get ``GRACE_S`` to stop and close their files. They are daemon threads: one stuck
+    connecting to a silent server cannot hold the process, and it writes nothing once it wakes.
+    """
+    pending: queue.SimpleQueue[FileTask] = queue.SimpleQueue()
+    for task in tasks:
+        pending.put(task)
+    results: queue.SimpleQueue[Result] = queue.SimpleQueue()
+
+    def worker() -> None:
+        while not transfers.cancelled.is_set():
+            try:
+                task = pending.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                results.put((task, work(task)))
+            except Cancelled:
+                return
+            except BaseException as exc:  # a bug: raised in the main thread, as a pool's future would
+                results.put((task, exc))
+                return
+
+    threads = [threading.Thread(target=worker, name=f"download-{i}", daemon=True) for i in range(min(jobs, len(tasks)))]
+    try:
+        for thread in threads:
+            thread.start()
+        for _ in tasks:
+            task, outcome = _next_result(results)
+            if isinstance(outcome, BaseException):
+                raise outcome
+            report(task, outcome)
+    except BaseException:
+        transfers.cancel()
+        deadline = time.monotonic() + GRACE_S
+        for thread in threads:
+            if thread.ident is not None:  # started
+                thread.join(max(0.0, deadline - time.monotonic()))
+        raise
+
+
+def _next_result(results: queue.SimpleQueue[Result]) -> Result:
+    while True:
+        try:
+            return results.get(timeout=0.2)
+        except queue.Empty:
+            interrupt.checkpoint()  # a Ctrl-C whose KeyboardInterrupt was swallowed somewhere
 
 
 def verify(dataset: str | Path | None, dest: str | Path, **select: object) -> Summary:

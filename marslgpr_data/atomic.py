@@ -1,0 +1,124 @@
+"""Outputs that are complete or absent: write under a temporary name, then rename into place.
+
+Every unfinished output of the toolkit is named ``.NAME.PID.partial`` beside its target, so a
+later run can tell an orphan (its process is gone: a ``kill -9``, a power cut) from one that is
+still being written, and remove it. A directory lock keeps two runs out of one destination.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import BusyError
+
+_PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
+
+
+def partial_path(target: Path, pid: int | None = None) -> Path:
+    """Where ``target`` is written before it is complete."""
+    return target.with_name(f".{target.name}.{os.getpid() if pid is None else pid}.partial")
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # somebody else's process
+        return True
+    return True
+
+
+def partials(directory: Path, target_name: str | None = None) -> list[tuple[Path, int]]:
+    """Unfinished outputs in ``directory`` (of one target, if named) with the pid that wrote each."""
+    found = []
+    with contextlib.suppress(OSError):
+        for entry in directory.iterdir():
+            match = _PARTIAL.match(entry.name)
+            if match and (target_name is None or match["name"] == target_name):
+                found.append((entry, int(match["pid"])))
+    return found
+
+
+def remove_partials(target: Path) -> None:
+    """Remove every unfinished copy of ``target`` (after its writers were stopped)."""
+    for path, _ in partials(target.parent, target.name):
+        path.unlink(missing_ok=True)
+
+
+def remove_orphans(directory: Path) -> list[Path]:
+    """Remove the unfinished outputs whose process is gone; return what was removed."""
+    removed = []
+    for path, pid in partials(directory):
+        if not pid_alive(pid):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def fsync_directory(directory: Path) -> None:
+    """Make a rename in ``directory`` durable (a no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_file(path: Path, data: bytes | memoryview) -> None:
+    """Write ``data`` to ``path`` and flush it to disk; raise ``OSError`` (never half-succeed)."""
+    with path.open("wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def write_atomically(target: Path, data: bytes | memoryview) -> None:
+    """``target`` holds ``data`` afterwards, or is as it was: an ``OSError`` leaves no partial file."""
+    tmp = partial_path(target)
+    try:
+        write_file(tmp, data)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_directory(target.parent)
+
+
+@contextlib.contextmanager
+def directory_lock(directory: Path, name: str, what: str) -> Iterator[None]:
+    """Hold ``directory/name`` locked while the block runs; ``BusyError`` if another process holds it.
+
+    ``what`` names the command in the message (``convert``, ``download``). The lock is an
+    ``flock``: the kernel releases it when the holder dies, however it dies.
+    """
+    import fcntl  # POSIX; imported here so that readers of the files never need it
+
+    lock_path = directory / name
+    with lock_path.open("a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise BusyError(
+                f"{directory}: another marslgpr-data {what} (pid {holder}) is writing here; "
+                "wait for it to finish or pick another destination"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
