@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import pickle
 import shutil
 from pathlib import Path
 
@@ -111,3 +113,32 @@ def test_clear_errors(h5_world: Path, tmp_path: Path) -> None:
         DataError, match=r"format version 0.*re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
     ):
         SequenceDataset(old)
+
+
+@pytest.mark.parametrize("how", ["copied-over", "renamed-over"])
+def test_a_file_converted_again_after_the_dataset_was_built_is_refused(
+    h5_world: Path, tmp_path: Path, how: str
+) -> None:
+    root = tmp_path / "h5"
+    shutil.copytree(h5_world, root)
+    ds = SequenceDataset(root, split="train", filters=None)
+    first, second, third = ds.sequences
+    ds[int(ds.windows_of(third)[0])]  # read before the change: this process keeps the arrays it read
+
+    def replace(target: Path, source: Path) -> None:
+        if how == "copied-over":  # the same inode, other bytes (another length)
+            shutil.copy(source, target)
+        else:  # what a conversion does: a new file renamed into place
+            shutil.copy(source, tmp_path / "new.h5")
+            os.replace(tmp_path / "new.h5", target)
+
+    replace(root / f"{first}.h5", root / f"{second}.h5")
+    replace(root / f"{third}.h5", root / f"{second}.h5")
+    worker = pickle.loads(pickle.dumps(ds))  # as a DataLoader hands it to a worker: it reads the files anew
+    for dataset in (ds, worker):
+        with pytest.raises(DataError, match=rf"{first}\.h5: the file changed since the dataset was built.*build the"):
+            dataset[int(dataset.windows_of(first)[0])]
+        assert dataset[int(dataset.windows_of(second)[-1])]["sequence"] == second
+    assert ds[int(ds.windows_of(third)[-1])]["sequence"] == third
+    with pytest.raises(DataError, match=rf"{third}\.h5: the file changed since the dataset was built"):
+        worker[int(worker.windows_of(third)[0])]

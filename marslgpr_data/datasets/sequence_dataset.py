@@ -50,8 +50,17 @@ def catalogue(root: Path, manifest: str | Path | None = None) -> dict[str, tuple
     return found
 
 
-def _read(path: Path) -> _Arrays:
+Identity = tuple[int, int, int, int]
+
+
+def _read(path: Path, identity: Identity) -> _Arrays:
+    """The arrays of the file the dataset was built from; ``DataError`` if the path now holds another."""
     with open_sequence(path) as f:
+        if f.identity() != identity:
+            raise DataError(
+                f"{path}: the file changed since the dataset was built (converted again or replaced); "
+                "build the dataset again"
+            )
         return _Arrays(
             traces=f.read("gpr/traces"),
             stamps=f.read("gpr/stamps"),
@@ -76,6 +85,11 @@ class SequenceDataset(Dataset):
     or (with ``require_reference``) a stretch where the reference is masked. Files are opened
     lazily in each process (so DataLoader workers work under fork and spawn), each sequence's
     arrays are read once, and filtered windows are cached unless ``cache_filtered=False``.
+
+    The index of windows is built from the files as they are at construction: when a process
+    first reads a sequence's arrays, it checks (one ``fstat``) that the file is still the one
+    the index came from, and raises ``DataError`` if it was converted again or replaced.
+    A damaged file raises ``DataError`` naming it, at construction or on that first read.
     """
 
     def __init__(
@@ -118,8 +132,10 @@ class SequenceDataset(Dataset):
         self.paths = [known[n][0] for n in names]
         self.splits = {n: known[n][1] for n in names}
         index = []
+        self._identities: list[Identity] = []  # travels to DataLoader workers with the rest of the state
         for k, path in enumerate(self.paths):
             with open_sequence(path) as f:
+                self._identities.append(f.identity())
                 stamps = f.read("gpr/stamps")
                 valid = f.read("aligned/valid") if require_reference else np.ones(stamps.size, bool)
             for start in window_starts(stamps, valid, window, stride, max_gap_s):
@@ -140,7 +156,7 @@ class SequenceDataset(Dataset):
     def _sequence(self, k: int) -> _Arrays:
         arrays = self._arrays.get(k)
         if arrays is None:
-            arrays = self._arrays[k] = _read(self.paths[k])
+            arrays = self._arrays[k] = _read(self.paths[k], self._identities[k])
         return arrays
 
     def bscan(self, i: int) -> np.ndarray:

@@ -19,6 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from ..atomic import write_file
 from ..errors import DataError
 
 FORMAT_VERSION = 1
@@ -167,13 +168,18 @@ def _check(name: str, array: np.ndarray) -> np.ndarray:
     return array.astype(spec.dtype, copy=False)
 
 
-def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
-    """Write one sequence file at ``path`` (the caller writes to a temporary name and renames)."""
+def sequence_image(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> bytes:
+    """The bytes of one sequence file, built in memory.
+
+    HDF5 is written through its in-memory driver and the image handed to plain Python I/O:
+    a write that fails (a full disk, a file-size limit, EIO) is then one ``OSError`` in the
+    caller, never an HDF5 library state that crashes the process when the file is closed.
+    """
     missing = [n for n, s in SCHEMA.items() if n not in arrays and not s.optional]
     unknown = [n for n in arrays if n not in SCHEMA]
     if missing or unknown:
         raise ValueError(f"arrays do not match the schema: missing {missing}, unknown {unknown}")
-    with h5py.File(path, "w", libver="v110") as f:
+    with h5py.File(f"sequence-{id(arrays)}.h5", "w", driver="core", backing_store=False, libver="v110") as f:
         for key, value in attrs.items():
             f.attrs[key] = value if isinstance(value, str | int | float | bool | np.generic) else json.dumps(value)
         f.attrs["format_version"] = FORMAT_VERSION
@@ -196,7 +202,15 @@ def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[
             dataset.attrs["units"] = spec.units
             dataset.attrs["description"] = spec.description
         f.flush()
-        os.fsync(f.id.get_vfd_handle())
+        return f.id.get_file_image()
+
+
+def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
+    """Write one sequence file at ``path`` (the caller writes to a temporary name and renames).
+
+    Raises ``OSError`` if the bytes cannot be written; nothing is then left open.
+    """
+    write_file(Path(path), sequence_image(arrays, attrs))
 
 
 def _plain(value: Any) -> Any:
@@ -205,7 +219,16 @@ def _plain(value: Any) -> Any:
 
 
 class SequenceFile:
-    """Read access to one converted sequence; arrays are read on demand."""
+    """Read access to one converted sequence; arrays are read on demand.
+
+    The one reader of the file: whatever h5py raises on a damaged file (``OSError`` for a chunk
+    that fails its fletcher32, ``KeyError`` or ``RuntimeError`` for an object header that fails
+    its metadata checksum, ``ValueError`` for storage it cannot decode) comes out as a
+    ``DataError`` naming the file and the part that failed, on opening as on every read.
+    """
+
+    H5_ERRORS = (KeyError, OSError, RuntimeError, ValueError)
+    """What h5py raises on a corrupt or truncated file."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -213,13 +236,20 @@ class SequenceFile:
             self._file = h5py.File(self.path, "r")
         except FileNotFoundError:
             raise DataError(f"{self.path}: no such file") from None
-        except OSError as exc:
-            raise DataError(f"{self.path}: not a readable HDF5 file ({exc}); convert the sequence again") from None
-        version = self._file.attrs.get("format_version")
+        except self.H5_ERRORS as exc:
+            raise DataError(
+                f"{self.path}: not a readable HDF5 file, or a corrupt one ({self._reason(exc)}); "
+                "convert the sequence again"
+            ) from None
+        try:
+            version = self._attribute("format_version")
+        except DataError:
+            self._file.close()
+            raise
         if version != FORMAT_VERSION:
             self._file.close()
             raise DataError(
-                f"{self.path}: format version {_plain(version)}, this toolkit reads version {FORMAT_VERSION}; "
+                f"{self.path}: format version {version}, this toolkit reads version {FORMAT_VERSION}; "
                 "re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
             )
 
@@ -232,45 +262,86 @@ class SequenceFile:
     def close(self) -> None:
         self._file.close()
 
+    def identity(self) -> tuple[int, int, int, int]:
+        """Device, inode, size and modification time of the open file (``fstat`` of what was opened,
+        not of what the path holds now): converting it again, or putting another file in its place,
+        changes it."""
+        stat = os.fstat(int(self._file.id.get_vfd_handle()))
+        return (stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns)
+
+    @staticmethod
+    def _reason(exc: Exception) -> str:
+        """h5py's message, without the quotes ``str()`` puts round a KeyError's."""
+        return str(exc.args[0]) if len(exc.args) == 1 else str(exc)
+
+    def _corrupt(self, what: str, exc: Exception) -> DataError:
+        return DataError(f"{self.path}: {what} is corrupt ({self._reason(exc)}); convert the sequence again")
+
+    def _attribute(self, key: str) -> Any:
+        """One root attribute as Python would print it, JSON decoded; None if the file has none."""
+        try:
+            if key not in self._file.attrs:
+                return None
+            value = self._file.attrs[key]
+        except self.H5_ERRORS as exc:
+            raise self._corrupt(f"attribute {key}", exc) from None
+        if not isinstance(value, str):
+            return _plain(value)
+        try:
+            # Strings live in HDF5's global heap, which has no checksum: h5py hands back bytes that
+            # are not UTF-8 (a flipped high bit) as surrogates, which do not encode.
+            value.encode("utf-8")
+            return json.loads(value) if value.startswith(("[", "{")) else value
+        except ValueError:
+            raise DataError(f"{self.path}: attribute {key} is corrupt; convert the sequence again") from None
+
     @property
     def attrs(self) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in self._file.attrs.items():
-            if isinstance(value, str) and value.startswith(("[", "{")):
-                try:
-                    value = json.loads(value)
-                except json.JSONDecodeError:
-                    raise DataError(f"{self.path}: attribute {key} is corrupt; convert the sequence again") from None
-            out[key] = _plain(value)
-        return out
+        try:
+            keys = list(self._file.attrs)
+        except self.H5_ERRORS as exc:
+            raise self._corrupt("the attribute list", exc) from None
+        return {key: self._attribute(key) for key in keys}
 
     @property
     def sequence(self) -> str:
-        return str(self._file.attrs["sequence"])
+        name = self._attribute("sequence")
+        if name is None or name == "":
+            raise DataError(f"{self.path}: no sequence name among its attributes; convert the sequence again")
+        return str(name)
 
     @property
     def split(self) -> str | None:
         """train, test, or None: the split recorded at conversion."""
-        return str(self._file.attrs.get("split", "")) or None
+        split = self._attribute("split")
+        return str(split) if split else None
 
     def has(self, name: str) -> bool:
-        return name in self._file
+        try:
+            return name in self._file
+        except self.H5_ERRORS as exc:
+            raise self._corrupt(f"the link to {name}", exc) from None
 
     def read(self, name: str) -> np.ndarray:
         if name not in SCHEMA:
             raise KeyError(f"{name} is not part of the sequence file format")
+        if not self.has(name):
+            raise DataError(f"{self.path}: dataset {name} is missing; convert the sequence again")
         try:
             return self._file[name][()]
-        except KeyError:
-            raise DataError(f"{self.path}: dataset {name} is missing; convert the sequence again") from None
-        except OSError as exc:
-            raise DataError(f"{self.path}: dataset {name} is corrupt ({exc}); convert the sequence again") from None
+        except self.H5_ERRORS as exc:
+            raise self._corrupt(f"dataset {name}", exc) from None
 
     def length(self, name: str) -> int:
-        return int(self._file[name].shape[0]) if name in self._file else 0
+        if not self.has(name):
+            return 0
+        try:
+            return int(self._file[name].shape[0])
+        except self.H5_ERRORS as exc:
+            raise self._corrupt(f"dataset {name}", exc) from None
 
     def datasets(self) -> list[str]:
-        return [name for name in SCHEMA if name in self._file]
+        return [name for name in SCHEMA if self.has(name)]
 
 
 def open_sequence(path: str | Path) -> SequenceFile:

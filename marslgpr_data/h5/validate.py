@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
+from typing import Any
 
-import h5py
 import numpy as np
 
 from ..checksums import sha256
-from .schema import FORMAT_VERSION, SCHEMA, _plain
+from ..errors import DataError
+from .schema import SCHEMA, SequenceFile
 
 STRICT_STAMPS = ("imu/stamps", "wheels/stamps", "odom/stamps", "reference/stamps")
 """Streams whose duplicate stamps the converter removed: strictly increasing."""
@@ -39,78 +39,82 @@ def check_sidecar(path: Path) -> list[str]:
         expected = checksum.read_text(encoding="utf-8").split()[0]
     except (OSError, UnicodeDecodeError, IndexError):
         return [f"{path}: {checksum.name} is empty or unreadable: the conversion did not finish; convert it again"]
-    if sha256(path) != expected:
+    try:
+        actual = sha256(path)
+    except OSError as exc:
+        return [f"{path}: cannot be read ({exc.strerror or exc}); check it, or convert it again"]
+    if actual != expected:
         return [f"{path}: sha256 differs from {checksum.name}: the file changed or is corrupt; convert it again"]
     return []
 
 
-def _check_sources(path: Path, sources: list[dict], deep: bool) -> list[str]:
+def _check_sources(path: Path, sources: Any, deep: bool) -> list[str]:
+    try:
+        recorded = [(Path(s["path"]), int(s["size"]), int(s["mtime_ns"]), s.get("sha256")) for s in sources]
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return [f"{path}: its 'sources' attribute is corrupt; convert it again"]
     problems = []
-    for source in sources:
-        src = Path(source["path"])
+    for src, size, mtime_ns, digest in recorded:
         if not src.exists():
             continue  # moved or not kept: nothing to compare against (reported by `info`)
-        stat = src.stat()
-        changed = stat.st_size != source["size"] or stat.st_mtime_ns != source["mtime_ns"]
-        if deep and not changed and source.get("sha256"):  # converted with --no-checksums: nothing to compare
-            changed = sha256(src) != source["sha256"]
+        try:
+            stat = src.stat()
+            changed = stat.st_size != size or stat.st_mtime_ns != mtime_ns
+            if deep and not changed and digest:  # converted with --no-checksums: nothing to compare
+                changed = sha256(src) != digest
+        except OSError as exc:
+            problems.append(f"{path}: source {src} cannot be read ({exc.strerror or exc}); check it")
+            continue
         if changed:
             problems.append(f"{path}: source {src} changed since conversion; convert it again")
+    return problems
+
+
+def _increasing(stamps: np.ndarray, strict: bool) -> bool:
+    steps = np.diff(stamps)
+    return bool(np.isfinite(stamps).all() and ((steps > 0).all() if strict else (steps >= 0).all()))
+
+
+def _check_datasets(f: SequenceFile) -> list[str]:
+    """Every dataset against the schema: dtype, shape, rows matching its stamps, stamps finite and increasing."""
+    problems: list[str] = []
+    lengths: dict[str, int] = {}
+    for name, spec in SCHEMA.items():
+        if not f.has(name):
+            if not spec.optional:
+                problems.append(f"{f.path}: dataset {name} missing")
+            continue
+        data = f.read(name)  # every chunk: each one's fletcher32 is verified
+        lengths[name] = data.shape[0] if data.ndim else 0
+        if data.dtype != np.dtype(spec.dtype) or data.ndim != 1 + len(spec.tail) or data.shape[1:] != spec.tail:
+            problems.append(f"{f.path}: {name} is {data.dtype}{data.shape}, expected {spec.dtype}(N, {spec.tail})")
+        elif spec.stamps is None and not _increasing(data, strict=name in STRICT_STAMPS):
+            problems.append(f"{f.path}: {name} is not finite and increasing")
+    for name, spec in SCHEMA.items():
+        if spec.stamps and name in lengths and lengths.get(spec.stamps) != lengths[name]:
+            problems.append(f"{f.path}: {name} has {lengths[name]} rows, {spec.stamps} has {lengths.get(spec.stamps)}")
     return problems
 
 
 def validate_file(
     path: Path, *, check_sources: bool = True, with_sidecar: bool = True, deep: bool = False
 ) -> list[str]:
-    """Problems found in one sequence file (an empty list means it is valid).
+    """Problems found in one sequence file (an empty list means it is valid); never raises for a damaged file.
 
-    Reads every dataset, so each chunk's fletcher32 checksum is verified; checks dtypes, shapes
-    and row counts against the schema, that stamps are finite and increasing, the file against
-    its ``.sha256``, and (``check_sources``) that the sources still match their recorded size
-    and time (``deep``: their sha256 too).
+    Reads every dataset, so each chunk's fletcher32 checksum is verified, and every attribute;
+    checks dtypes, shapes and row counts against the schema, that stamps are finite and
+    increasing, the file against its ``.sha256``, and (``check_sources``) that the sources still
+    match their recorded size and time (``deep``: their sha256 too). A file HDF5 cannot read (a
+    header failing its checksum, a chunk failing fletcher32) is one problem, not an exception.
     """
     path = Path(path)
-    problems: list[str] = []
-    if with_sidecar:
-        problems += check_sidecar(path)
+    problems = check_sidecar(path) if with_sidecar else []
     try:
-        with h5py.File(path, "r") as f:
-            version = f.attrs.get("format_version")
-            if version != FORMAT_VERSION:
-                return [
-                    *problems,
-                    f"{path}: format version {_plain(version)}, expected {FORMAT_VERSION}; convert it again",
-                ]
-            lengths: dict[str, int] = {}
-            for name, spec in SCHEMA.items():
-                if name not in f:
-                    if not spec.optional:
-                        problems.append(f"{path}: dataset {name} missing")
-                    continue
-                data = f[name][()]
-                if data.dtype != np.dtype(spec.dtype) or data.shape[1:] != spec.tail:
-                    problems.append(
-                        f"{path}: {name} is {data.dtype}{data.shape}, expected {spec.dtype}(N, {spec.tail})"
-                    )
-                lengths[name] = data.shape[0]
-                if spec.stamps is None:
-                    finite = np.isfinite(data).all()
-                    steps = np.diff(data)
-                    increasing = (steps > 0).all() if name in STRICT_STAMPS else (steps >= 0).all()
-                    if not (finite and increasing):
-                        problems.append(f"{path}: {name} is not finite and increasing")
-            for name, spec in SCHEMA.items():
-                if spec.stamps and name in lengths and lengths.get(spec.stamps) != lengths[name]:
-                    problems.append(
-                        f"{path}: {name} has {lengths[name]} rows, {spec.stamps} has {lengths.get(spec.stamps)}"
-                    )
-            sources = f.attrs.get("sources")
-    except OSError as exc:
-        return [*problems, f"{path}: unreadable or corrupt ({exc}); convert it again"]
-    if check_sources and isinstance(sources, str):
-        try:
-            recorded = json.loads(sources)
-        except json.JSONDecodeError:
-            return [*problems, f"{path}: its 'sources' attribute is corrupt; convert it again"]
-        problems += _check_sources(path, recorded, deep)
+        with SequenceFile(path) as f:
+            problems += _check_datasets(f)
+            attrs = f.attrs  # decodes every attribute: a corrupt one is a problem too
+    except DataError as exc:
+        return [*problems, str(exc)]
+    if check_sources and "sources" in attrs:
+        problems += _check_sources(path, attrs["sources"], deep)
     return problems
