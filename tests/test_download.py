@@ -15,7 +15,7 @@ import pytest
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
 from marslgpr_data.download import RetryPolicy, build_manifest, download, load_manifest, write_manifest
-from marslgpr_data.errors import ConfigError, DataError, UsageError
+from marslgpr_data.errors import BusyError, ConfigError, DataError, UsageError
 from marslgpr_data.synth import SynthConfig, synthesize
 
 from .httpserver import FileServer
@@ -206,7 +206,7 @@ def test_a_lock_stops_two_runs_on_one_destination(server: FileServer, tmp_path: 
     (dest / ".marslgpr-download").mkdir(parents=True)
     with (dest / ".marslgpr-download" / "lock").open("a+") as held:
         fcntl.flock(held, fcntl.LOCK_EX)
-        with pytest.raises(UsageError, match="another marslgpr-data download"):
+        with pytest.raises(BusyError, match="another marslgpr-data download"):
             download(None, dest, mirror=server.url)
 
 

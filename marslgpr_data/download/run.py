@@ -6,15 +6,14 @@ parallel with progress, verify, extract archives, and report every file's outcom
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import queue
 import shutil
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
@@ -23,7 +22,7 @@ import requests
 import urllib3
 
 from .. import __version__, interrupt
-from ..atomic import write_atomically
+from ..atomic import directory_lock, write_atomically
 from ..checksums import sha256
 from ..errors import DataError, MarsLGPRError, OutputError, UsageError
 from .archives import Guard, extract_archive
@@ -213,28 +212,10 @@ def check_on_disk(task: FileTask, record: VerifiedRecord | None, verify: bool = 
     return "corrupt"
 
 
-@contextmanager
-def destination_lock(dest: Path) -> Iterator[None]:
-    state = dest / STATE_DIR
-    state.mkdir(parents=True, exist_ok=True)
-    lock_path = state / "lock"
-    with lock_path.open("a+") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "?"
-            raise UsageError(
-                f"{dest}: another marslgpr-data download (pid {holder}) is writing here; wait or pick another --dest"
-            ) from None
-        handle.seek(0)
-        handle.truncate()
-        handle.write(str(os.getpid()))
-        handle.flush()
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+def destination_lock(dest: Path) -> AbstractContextManager[None]:
+    """One download at a time into ``dest`` (``BusyError`` for a second)."""
+    (dest / STATE_DIR).mkdir(parents=True, exist_ok=True)
+    return directory_lock(dest, f"{STATE_DIR}/lock", "download")
 
 
 def _needed_bytes(tasks: list[FileTask]) -> int:
