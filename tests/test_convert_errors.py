@@ -11,6 +11,7 @@ import pytest
 
 from marslgpr_data.cli import main
 from marslgpr_data.convert import convert
+from marslgpr_data.convert.run import LOCK_NAME
 from marslgpr_data.h5 import open_sequence
 from marslgpr_data.synth import SynthConfig, synthesize
 
@@ -46,7 +47,8 @@ def _run(root: Path, dest: Path, capsys: pytest.CaptureFixture[str]) -> tuple[in
 def _only_second_written(dest: Path, first: str, second: str) -> None:
     assert not (dest / f"{first}.h5").exists() and not (dest / f"{first}.h5.sha256").exists()
     assert (dest / f"{second}.h5").is_file() and (dest / f"{second}.h5.sha256").is_file()
-    assert not [p for p in dest.iterdir() if p.name.startswith(".")], "no temporary file may remain"
+    left = [p for p in dest.iterdir() if p.name.startswith(".") and p.name != LOCK_NAME]
+    assert not left, "no temporary file may remain"
 
 
 @pytest.mark.parametrize(
@@ -117,6 +119,42 @@ def test_pose_file_that_does_not_overlap_the_bag(
     assert code == 1 and len(errors) == 1
     assert str(poses) in errors[0] and "do not overlap" in errors[0]
     _only_second_written(tmp_path / "h5", first, second)
+
+
+@pytest.mark.parametrize(
+    ("keep", "expected"),
+    [("one", "one reference pose ("), ("same stamp", "reference poses, all at the same stamp")],
+)
+def test_a_pose_file_without_two_distinct_stamps_says_so(
+    raw: tuple[Path, str, str], tmp_path: Path, capsys: pytest.CaptureFixture[str], keep: str, expected: str
+) -> None:
+    """Used to say the poses "do not overlap the GPR data", which sent users looking elsewhere."""
+    root, first, second = raw
+    poses = root / first / f"{first}_poses.txt"
+    table = np.loadtxt(poses)
+    middle = table[len(table) // 2]
+    table = middle[None, :] if keep == "one" else np.repeat(middle[None, :], 5, axis=0)
+    np.savetxt(poses, table, fmt="%.9f")
+    code, errors = _run(root, tmp_path / "h5", capsys)
+    assert code == 1 and len(errors) == 1
+    assert str(poses) in errors[0] and expected in errors[0] and "two or more distinct times" in errors[0], errors
+    _only_second_written(tmp_path / "h5", first, second)
+
+
+def test_a_repeated_reference_stamp_with_another_pose_is_a_warning(raw: tuple[Path, str, str], tmp_path: Path) -> None:
+    root, first, _ = raw
+    poses = root / first / f"{first}_poses.txt"
+    table = np.loadtxt(poses)
+    repeats = table[10:13].copy()
+    repeats[:, 1] += 0.5  # the same stamps, half a metre elsewhere
+    same = table[20:22].copy()  # the same stamps and poses: a harmless repeat, no warning
+    np.savetxt(poses, np.vstack([table, repeats, same]), fmt="%.9f")
+    (result,) = convert(root, tmp_path / "h5", sequences=[first])
+    assert result.status == "converted"
+    assert result.counts["reference_duplicates"] == 5 and result.counts["reference_conflicting_duplicates"] == 3
+    assert "3 reference stamps repeated with a different pose (the first pose of each stamp kept)" in result.warnings
+    with open_sequence(result.output) as f:
+        np.testing.assert_array_equal(f.read("reference/position"), table[:, 1:4])
 
 
 def _stamp(seconds: float, like: object) -> object:

@@ -51,6 +51,11 @@ from ._common import add_task, app, progress_messages, stderr, stop
     show_default=True,
     help="Record the sha256 of every source file (reads the whole bag, images included).",
 )
+@click.option(
+    "--allow-partial",
+    is_flag=True,
+    help="Convert what can be read of a damaged bag; the messages lost are recorded as warnings in the file.",
+)
 @click.option("--gpr-bound", default=50.0, show_default=True, help="Drop a raw trace with a sample beyond +-this (mV).")
 @click.option("--stack", default=HUSKY.gpr_stack, show_default=True, help="Consecutive raw traces averaged into one.")
 @click.option("--wheel-radius", default=HUSKY.wheel_radius, show_default=True, help="Wheel radius R, metres.")
@@ -66,6 +71,7 @@ def convert(
     overwrite: bool,
     keep_raw: bool,
     checksums: bool,
+    allow_partial: bool,
     gpr_bound: float,
     stack: int,
     wheel_radius: float,
@@ -113,6 +119,7 @@ def convert(
             topics=topics_file,
             params=params,
             checksums=checksums,
+            allow_partial=allow_partial,
             sequences=sequences or None,
             fmt=fmt,
             workers=workers,
@@ -138,6 +145,9 @@ def convert(
             note,
         )
     Console().print(table)
+    for r in results:
+        for warning in r.warnings if r.status == "converted" else []:
+            stderr.print(f"warning: {r.name}: {warning}", markup=False, highlight=False, soft_wrap=True)
     failed = [r for r in results if r.status == "failed"]
     for r in failed:
         stderr.print(f"error: {r.message}", markup=False, highlight=False, soft_wrap=True)

@@ -30,6 +30,8 @@ class ConvertJob:
     """train, test or None: from the manifest that lists the sequence (see ``catalogue``)."""
     checksums: bool = True
     """Record each source's sha256 (reads every byte of the bag: a bag's images included)."""
+    allow_partial: bool = False
+    """Convert what can be read of a damaged bag (messages lost are recorded as warnings)."""
 
 
 @dataclass

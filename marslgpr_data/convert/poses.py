@@ -22,12 +22,19 @@ class Poses:
 
 
 def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
+    given = stamps.size
     rows = in_time_order(stamps, table, 7)
     stamps, table = rows.stamps, rows.values
     quat = table[:, 3:7]
     norm = np.linalg.norm(quat, axis=1)
     if stamps.size == 0:
         raise DataError(f"{source}: no reference poses; check the pose file or topic")
+    if stamps.size == 1:
+        what = "one reference pose" if given == 1 else f"{given} reference poses, all at the same stamp"
+        raise DataError(
+            f"{source}: {what} ({stamps[0]:.3f} s); aligning onto the GPR stamps needs poses at two or more "
+            "distinct times: is it the whole pose file?"
+        )
     if not np.isfinite(stamps).all() or not np.isfinite(table).all():
         raise DataError(f"{source}: a reference pose is not finite (NaN or inf); fix or remove it")
     if np.any(norm < 1e-9):
@@ -36,6 +43,7 @@ def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
         "reference_poses": int(stamps.size),
         "reference_out_of_order": rows.out_of_order,
         "reference_duplicates": rows.duplicates,
+        "reference_conflicting_duplicates": rows.conflicts,
     }
     return Poses(stamps, table[:, :3], quat / norm[:, None], counts)
 

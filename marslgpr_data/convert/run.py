@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import json
 import multiprocessing
+import os
 import queue
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -17,19 +19,24 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from .. import interrupt
+from ..atomic import directory_lock, partial_path, remove_orphans, remove_partials
 from ..download.manifest import Manifest, load_manifest
 from ..errors import ConfigError, DataError, MarsLGPRError, UsageError
 from ..h5.schema import SequenceFile
-from ..h5.validate import check_sidecar
+from ..h5.validate import check_sidecar, sidecar
 from ..topics import TopicMap, load_topics
 from .jobs import ConvertJob, ConvertResult, fingerprint, source_files
 from .params import ConvertParams
 from .sources import FORMAT_PREFERENCE, find_sequences
+from .workers import die_with_parent
 
 OnProgress = Callable[[str, int, int], None]
 """(sequence, messages read, messages in total)."""
 OnResult = Callable[[ConvertResult], None]
 OnPlan = Callable[[list[ConvertJob]], None]
+LOCK_NAME = ".marslgpr-convert.lock"
+"""The lock file a conversion holds in its destination."""
 
 
 def is_up_to_date(job: ConvertJob) -> bool:
@@ -62,6 +69,7 @@ def plan_jobs(
     sequences: Sequence[str] | None = None,
     fmt: str | None = None,
     checksums: bool = True,
+    allow_partial: bool = False,
 ) -> list[ConvertJob]:
     if fmt is not None and fmt not in FORMAT_PREFERENCE:
         raise UsageError(f"unknown --format {fmt!r}; choose from {', '.join(FORMAT_PREFERENCE)}")
@@ -75,7 +83,9 @@ def plan_jobs(
         dataset, split = catalogue.describe(seq.name)
         output = dest / f"{seq.name}.h5"
         jobs.append(
-            ConvertJob(seq.name, seq.pick(fmt), seq.pose_file, output, params, topics, dataset, split, checksums)
+            ConvertJob(
+                seq.name, seq.pick(fmt), seq.pose_file, output, params, topics, dataset, split, checksums, allow_partial
+            )
         )
     return jobs
 
@@ -114,7 +124,7 @@ def _check_destination(dest: Path) -> None:
         raise UsageError(f"{dest}: is a file; give convert a directory to write the HDF5 files into")
     try:
         dest.mkdir(parents=True, exist_ok=True)
-        probe = dest / ".marslgpr-write-test"
+        probe = partial_path(dest / "write-test")  # per process: two runs never share it
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
@@ -122,7 +132,7 @@ def _check_destination(dest: Path) -> None:
 
 
 def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
-    """Worker entry point: never raises for bad input, returns a failed result instead."""
+    """Convert one job; never raises for bad input, returns a failed result instead."""
     start = time.perf_counter()
 
     def report(done: int, total: int) -> None:
@@ -139,6 +149,23 @@ def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
         sources = ", ".join(str(p) for p in job.bag.paths)
         message = f"{sources}: unexpected {type(exc).__name__} ({exc}); please report it with the bag"
     return ConvertResult(job.name, "failed", job.output, message=message, seconds=time.perf_counter() - start)
+
+
+_worker_progress: Any = None
+"""In a pool worker: the queue that carries progress to the parent."""
+
+
+def _init_worker(updates: Any, parent_pid: int) -> None:
+    """Pool worker set-up: leave Ctrl-C to the parent, and never outlive it."""
+    global _worker_progress
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    _worker_progress = updates
+    die_with_parent(parent_pid)
+
+
+def _run_in_worker(job: ConvertJob) -> ConvertResult:
+    return _run_one(job, _worker_progress)
 
 
 def _collect(future: Any, job: ConvertJob) -> ConvertResult:
@@ -177,39 +204,57 @@ def convert(
     on_plan: OnPlan | None = None,
     scheduler_timeout_s: float = 10.0,
     checksums: bool = True,
+    allow_partial: bool = False,
 ) -> list[ConvertResult]:
-    """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each."""
+    """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each.
+
+    One run at a time writes into ``dest`` (a lock; another run gets ``BusyError``), and the
+    unfinished files of a run that was killed are removed first. Ctrl-C (``KeyboardInterrupt``)
+    stops the workers and removes what they had half-written before it propagates.
+    """
     src, dest = Path(src), Path(dest)
     topic_map = topics if isinstance(topics, TopicMap) else load_topics(topics)
     params = params or ConvertParams()
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, not {workers}")
-    jobs = plan_jobs(src, dest, topics=topic_map, params=params, sequences=sequences, fmt=fmt, checksums=checksums)
+    jobs = plan_jobs(
+        src,
+        dest,
+        topics=topic_map,
+        params=params,
+        sequences=sequences,
+        fmt=fmt,
+        checksums=checksums,
+        allow_partial=allow_partial,
+    )
     _check_destination(dest)
-    client = _connect(scheduler, scheduler_timeout_s) if scheduler is not None else None
-    if on_plan is not None:
-        on_plan(jobs)
-    results: list[ConvertResult] = []
+    with directory_lock(dest, LOCK_NAME, "convert"):
+        remove_orphans(dest)
+        client = _connect(scheduler, scheduler_timeout_s) if scheduler is not None else None
+        if on_plan is not None:
+            on_plan(jobs)
+        results: list[ConvertResult] = []
 
-    def finish(result: ConvertResult) -> None:
-        results.append(result)
-        if on_result is not None:
-            on_result(result)
+        def finish(result: ConvertResult) -> None:
+            results.append(result)
+            if on_result is not None:
+                on_result(result)
 
-    todo = []
-    for job in jobs:
-        if not overwrite and is_up_to_date(job):
-            finish(ConvertResult(job.name, "skipped", job.output, message="up to date"))
+        todo = []
+        for job in jobs:
+            if not overwrite and is_up_to_date(job):
+                finish(ConvertResult(job.name, "skipped", job.output, message="up to date"))
+            else:
+                todo.append(job)
+        if client is not None:
+            with client:
+                _run_on_dask(client, todo, finish)
+        elif workers == 1 or len(todo) <= 1:
+            for job in todo:
+                interrupt.checkpoint()
+                finish(_run_one(job, _Direct(on_progress)))
         else:
-            todo.append(job)
-    if client is not None:
-        with client:
-            _run_on_dask(client, todo, finish)
-    elif workers == 1 or len(todo) <= 1:
-        for job in todo:
-            finish(_run_one(job, _Direct(on_progress)))
-    else:
-        _run_in_processes(todo, workers, on_progress, finish)
+            _run_in_processes(todo, workers, on_progress, finish)
     order = {job.name: i for i, job in enumerate(jobs)}
     return sorted(results, key=lambda r: order[r.name])
 
@@ -226,19 +271,54 @@ class _Direct:
 
 
 def _run_in_processes(jobs: list[ConvertJob], workers: int, on_progress: OnProgress | None, finish: OnResult) -> None:
+    """One process per sequence, ``workers`` at a time.
+
+    The workers are started with SIGINT blocked, then ignore it: Ctrl-C reaches the parent
+    alone, which stops them and removes what they had half-written. Progress comes back over
+    a plain multiprocessing queue (no manager process to outlive anyone).
+    """
     context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        updates = manager.Queue()
-        stop = threading.Event()
-        drainer = threading.Thread(target=_drain, args=(updates, on_progress, stop), daemon=True)
+    updates = context.Queue()
+    stop = threading.Event()
+    drainer = threading.Thread(target=_drain, args=(updates, on_progress, stop), daemon=True)
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(updates, os.getpid())
+    )
+    futures: dict[Future[ConvertResult], ConvertJob] = {}
+    finished = False
+    try:
         drainer.start()
-        futures: dict[Future[ConvertResult], ConvertJob] = {pool.submit(_run_one, job, updates): job for job in jobs}
-        try:
-            for future in as_completed(futures):
-                finish(_collect(future, futures[future]))
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:  # workers start on submit and inherit the mask: none sees a Ctrl-C meant for the parent
+            futures = {pool.submit(_run_in_worker, job): job for job in jobs}
         finally:
-            stop.set()
-            drainer.join()
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        for future in as_completed(futures):
+            finish(_collect(future, futures[future]))
+        finished = True
+    finally:
+        if not finished:
+            _stop_workers(pool, [job for future, job in futures.items() if not future.done()])
+        pool.shutdown(wait=finished, cancel_futures=True)
+        stop.set()
+        drainer.join()
+        updates.close()
+
+
+def _stop_workers(pool: ProcessPoolExecutor, unfinished: list[ConvertJob]) -> None:
+    """Kill the pool's workers, wait until they are gone, then remove their unfinished files."""
+    # ProcessPoolExecutor has no public way to stop running tasks before Python 3.14
+    # (terminate_workers); its worker processes are in ``_processes``.
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        process.kill()
+    for process in processes:
+        process.join(timeout=5)
+    for job in unfinished:
+        remove_partials(job.output)
+        remove_partials(sidecar(job.output))
+        if not job.output.exists():
+            sidecar(job.output).unlink(missing_ok=True)
 
 
 def _connect(address: str, timeout_s: float) -> Any:
@@ -257,5 +337,9 @@ def _run_on_dask(client: Any, jobs: list[ConvertJob], finish: OnResult) -> None:
     from distributed import as_completed as dask_completed
 
     futures = {client.submit(_run_one, job, key=f"convert-{job.name}", pure=False): job for job in jobs}
-    for future in dask_completed(list(futures)):
-        finish(_collect(future, futures[future]))
+    try:
+        for future in dask_completed(list(futures)):
+            finish(_collect(future, futures[future]))
+    except BaseException:
+        client.cancel(list(futures), force=True)
+        raise

@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, interrupt
+from ..atomic import fsync_directory, partial_path, write_file
 from ..bags.reader import BagReader
 from ..checksums import sha256
-from ..errors import DataError, MarsLGPRError, OutputError
-from ..h5 import write_sequence
+from ..errors import DataError, OutputError
+from ..h5.schema import sequence_image
 from ..h5.validate import validate_file, write_checksum
 from ..topics import REQUIRED_ROLES
 from .align import align
@@ -26,7 +29,43 @@ from .streams import ImuStream, OdomStream, WheelStream
 from .timeline import header_seconds
 
 
-def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
+@dataclass
+class RawStreams:
+    """What one pass over a bag gives: the streams of each role, before cleaning."""
+
+    source: str
+    gpr_stamps: np.ndarray
+    gpr_payloads: list[np.ndarray]
+    imu: ImuStream
+    wheels: WheelStream
+    odom: OdomStream
+    reference: PoseStream | None
+    warnings: list[str] = field(default_factory=list)
+    """Messages the container declares but that could not be read (only with ``allow_partial``)."""
+
+
+def _check_counts(
+    source: str, declared: dict[str, int], read: dict[str, int], roles: dict[str, list[str]], allow_partial: bool
+) -> list[str]:
+    """Compare what was read with what the container declares (index, summary or metadata.yaml).
+
+    A damaged chunk or a truncated file can make a reader stop early or skip records without
+    an error; a count that does not match is then the only sign of lost messages.
+    """
+    lost = [
+        f"{'/'.join(roles[topic])} ({topic}): read {read.get(topic, 0)} of the {count} messages the bag declares"
+        for topic, count in declared.items()
+        if read.get(topic, 0) != count
+    ]
+    if lost and not allow_partial:
+        raise DataError(
+            f"{source}: {'; '.join(lost)}; the bag is damaged: download it again, "
+            "or convert with --allow-partial to keep what can be read (recorded as a warning)"
+        )
+    return lost
+
+
+def _read_bag(job: ConvertJob, progress: Progress | None) -> RawStreams:
     topics = job.topics
     wanted = {name: role for name, role in topics.roles.items() if name in REQUIRED_ROLES}
     with BagReader(list(job.bag.paths)) as reader:
@@ -50,7 +89,8 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
                     f"the bag has {', '.join(sorted(available))}"
                 )
             by_topic.setdefault(reference_topic, []).append("reference")
-        total = sum(available[t].count for t in by_topic)
+        declared = {t: available[t].count for t in by_topic}
+        total = sum(declared.values())
         gpr_stamps: list[float] = []
         gpr_payloads: list[np.ndarray] = []
         imu, odom = ImuStream(), OdomStream()
@@ -59,8 +99,10 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
         )
         reference = PoseStream(source=f"{reader.name} topic {reference_topic}")
         sinks = {"imu": imu.add, "wheels": wheels.add, "odom": odom.add, "reference": reference.add}
+        read: dict[str, int] = dict.fromkeys(by_topic, 0)
         done = 0
         for topic, _, msg in reader.messages(list(by_topic)):
+            read[topic] += 1
             for role in by_topic[topic]:
                 if role == "gpr":
                     gpr_stamps.append(header_seconds(msg))
@@ -69,19 +111,50 @@ def _read_bag(job: ConvertJob, progress: Progress | None) -> dict[str, Any]:
                 else:
                     sinks[role](msg)
             done += 1
-            if progress is not None and done % 5000 == 0:
-                progress(done, total)
+            if done % 5000 == 0:
+                interrupt.checkpoint()
+                if progress is not None:
+                    progress(done, total)
         if progress is not None:
             progress(done, total)
-    return {
-        "gpr_stamps": np.array(gpr_stamps, dtype=np.float64),
-        "gpr_payloads": gpr_payloads,
-        "imu": imu,
-        "wheels": wheels,
-        "odom": odom,
-        "reference": reference if reference_topic is not None else None,
-        "source": reader.name,
-    }
+        lost = _check_counts(reader.name, declared, read, by_topic, job.allow_partial)
+    return RawStreams(
+        source=reader.name,
+        gpr_stamps=np.array(gpr_stamps, dtype=np.float64),
+        gpr_payloads=gpr_payloads,
+        imu=imu,
+        wheels=wheels,
+        odom=odom,
+        reference=reference if reference_topic is not None else None,
+        warnings=lost,
+    )
+
+
+class _SourceHasher:
+    """The sha256 of every source, computed in a thread while the bag is read.
+
+    Leaving the block early (an error, Ctrl-C) stops the hashing within one block instead of
+    waiting for the rest of a bag that may be gigabytes of images.
+    """
+
+    def __init__(self, files: list[Path], enabled: bool) -> None:
+        self._files, self._enabled = files, enabled
+        self._stop = threading.Event()
+        self._pool = ThreadPoolExecutor(max_workers=1)
+
+    def __enter__(self) -> _SourceHasher:
+        self._future = self._pool.submit(self._hash_all)
+        return self
+
+    def _hash_all(self) -> list[str | None]:
+        return [sha256(p, self._stop) if self._enabled else None for p in self._files]
+
+    def result(self) -> list[str | None]:
+        return self._future.result()
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._pool.shutdown(wait=True)
 
 
 def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> ConvertResult:
@@ -95,18 +168,17 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     params = job.params
     files = source_files(job)
     sources = fingerprint(files)
-    with ThreadPoolExecutor(max_workers=1) as hasher:
+    with _SourceHasher(files, job.checksums) as hasher:
         # Hashing overlaps with reading; without checksums only size and time are recorded.
-        digests = hasher.submit(lambda: [sha256(p) if job.checksums else None for p in files])
         raw = _read_bag(job, progress)
-        warnings: list[str] = []
+        warnings = list(raw.warnings)
 
-        stamps = raw["gpr_stamps"]
+        stamps = raw.gpr_stamps
         if stamps.size == 0:
-            raise DataError(f"{raw['source']}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
-        gpr = clean_gpr(stamps, raw["gpr_payloads"], params)
+            raise DataError(f"{raw.source}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
+        gpr = clean_gpr(stamps, raw.gpr_payloads, params)
         if gpr.stamps.size == 0:
-            raise DataError(f"{raw['source']}: none of the {stamps.size} GPR messages holds a usable trace")
+            raise DataError(f"{raw.source}: none of the {stamps.size} GPR messages holds a usable trace")
         counts = dict(gpr.counts)
         if gpr.counts["gpr_wrong_length_messages"]:
             warnings.append(f"{gpr.counts['gpr_wrong_length_messages']} GPR messages of the wrong length dropped")
@@ -125,11 +197,11 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         }
         if params.keep_raw:
             arrays["gpr/raw/traces"] = gpr.raw_traces
-        for stream in (raw["imu"], raw["odom"]):
+        for stream in (raw.imu, raw.odom):
             part, part_counts = stream.finish()
             arrays.update(part)
             counts.update(part_counts)
-        part, part_counts = raw["wheels"].finish(params.platform)
+        part, part_counts = raw.wheels.finish(params.platform)
         arrays.update(part)
         counts.update(part_counts)
 
@@ -138,7 +210,7 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         aligned = align(poses.stamps, poses.position, poses.orientation, gpr.stamps, params.max_reference_gap_s)
         if not aligned["aligned/valid"].any():
             raise DataError(
-                f"{job.pose_file or raw['source']}: the reference poses "
+                f"{job.pose_file or raw.source}: the reference poses "
                 f"({poses.stamps[0]:.1f} to {poses.stamps[-1]:.1f} s) "
                 f"do not overlap the GPR data ({gpr.stamps[0]:.1f} to {gpr.stamps[-1]:.1f} s); "
                 "is it the pose file of this sequence?"
@@ -158,10 +230,15 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         ):
             if counts.get(key):
                 warnings.append(f"{counts[key]} {key.split('_out')[0]} stamps out of order (sorted)")
+        if counts.get("reference_conflicting_duplicates"):
+            warnings.append(
+                f"{counts['reference_conflicting_duplicates']} reference stamps repeated with a different pose "
+                "(the first pose of each stamp kept)"
+            )
         if counts["aligned_masked"]:
             warnings.append(f"{counts['aligned_masked']} GPR traces outside the reference poses (masked)")
 
-        for source, digest in zip(sources, digests.result(), strict=True):
+        for source, digest in zip(sources, hasher.result(), strict=True):
             source["sha256"] = digest
     attrs = {
         "dataset": job.dataset,
@@ -177,19 +254,19 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         "counts": counts,
         "warnings": warnings,
     }
-    _write_atomically(job.output, arrays, attrs)
+    _write_atomically(job.name, job.output, arrays, attrs)
     return ConvertResult(
         job.name, "converted", job.output, counts=counts, warnings=warnings, seconds=time.perf_counter() - start
     )
 
 
-def _reference(job: ConvertJob, raw: dict[str, Any]) -> Poses:
-    if raw["reference"] is not None:
-        return raw["reference"].finish()
+def _reference(job: ConvertJob, raw: RawStreams) -> Poses:
+    if raw.reference is not None:
+        return raw.reference.finish()
     if job.pose_file is None:
         expected = job.topics.reference_path(job.name)
         raise DataError(
-            f"{raw['source']}: no reference pose file {expected} found beside the bag; "
+            f"{raw.source}: no reference pose file {expected} found beside the bag; "
             "put it there or name a reference topic in a --topics file"
         )
     return read_tum(job.pose_file)
@@ -206,26 +283,28 @@ def _wheel_distance(arrays: dict[str, np.ndarray], stamps: np.ndarray) -> np.nda
     return out
 
 
-def _write_atomically(output: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
-    tmp = output.with_name(f".{output.name}.{os.getpid()}.partial")
+def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
+    """Write, read back and check, give the ``.sha256``, rename into place; or leave nothing."""
+    tmp = partial_path(output)
     try:
+        image = sequence_image(arrays, attrs)
         output.parent.mkdir(parents=True, exist_ok=True)
-        write_sequence(tmp, arrays, attrs)
+        write_file(tmp, image)
+        del image
         problems = validate_file(tmp, check_sources=False, with_sidecar=False)
         if problems:
             raise OutputError(
-                f"{output}: the written file failed its own check ({problems[0]}); nothing was kept. "
+                f"{name}: the written file {output} failed its own check ({problems[0]}); nothing was kept. "
                 "If the destination disk is sound, please report this with the source bag"
             )
         write_checksum(tmp, output)
         os.replace(tmp, output)
-    except MarsLGPRError:
-        tmp.unlink(missing_ok=True)
-        raise
+        fsync_directory(output.parent)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise OutputError(
-            f"{output}: cannot write ({exc.strerror or exc}); check the destination (space, permissions)"
+            f"{name}: cannot write {output} ({exc.strerror or exc}); "
+            "free space on the destination (or fix its permissions) and run again"
         ) from exc
     except BaseException:
         tmp.unlink(missing_ok=True)

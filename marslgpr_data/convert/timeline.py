@@ -34,6 +34,8 @@ class Ordered:
     values: np.ndarray
     duplicates: int
     out_of_order: int
+    conflicts: int = 0
+    """Dropped repeats whose values differ from the row kept for that stamp."""
 
     def counts(self, stream: str, messages: int) -> dict[str, int]:
         """What was done to the stream, as the file's ``counts`` attribute records it."""
@@ -51,4 +53,6 @@ def in_time_order(stamps: Sequence[float], values: Sequence[Sequence[float]], wi
     order, unordered = sort_by_stamp(stamp_array)
     stamp_array, rows = stamp_array[order], rows[order]
     keep = drop_repeated_stamps(stamp_array)
-    return Ordered(stamp_array[keep], rows[keep], int((~keep).sum()), unordered)
+    kept_row = np.maximum.accumulate(np.where(keep, np.arange(keep.size), 0))
+    conflicts = int((~keep & (rows != rows[kept_row]).any(axis=1)).sum()) if rows.size else 0
+    return Ordered(stamp_array[keep], rows[keep], int((~keep).sum()), unordered, conflicts)
