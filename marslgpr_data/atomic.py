@@ -13,7 +13,7 @@ import re
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import BusyError
+from .errors import BusyError, UsageError
 
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 
@@ -24,6 +24,8 @@ def partial_path(target: Path, pid: int | None = None) -> Path:
 
 
 def pid_alive(pid: int) -> bool:
+    if os.name == "nt":  # os.kill(pid, 0) would terminate the process there
+        return True
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -33,21 +35,15 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def partials(directory: Path, target_name: str | None = None) -> list[tuple[Path, int]]:
-    """Unfinished outputs in ``directory`` (of one target, if named) with the pid that wrote each."""
+def partials(directory: Path) -> list[tuple[Path, int]]:
+    """Unfinished outputs in ``directory`` with the pid that wrote each."""
     found = []
     with contextlib.suppress(OSError):
         for entry in directory.iterdir():
             match = _PARTIAL.match(entry.name)
-            if match and (target_name is None or match["name"] == target_name):
+            if match:
                 found.append((entry, int(match["pid"])))
     return found
-
-
-def remove_partials(target: Path) -> None:
-    """Remove every unfinished copy of ``target`` (after its writers were stopped)."""
-    for path, _ in partials(target.parent, target.name):
-        path.unlink(missing_ok=True)
 
 
 def remove_orphans(directory: Path) -> list[Path]:
@@ -101,7 +97,10 @@ def directory_lock(directory: Path, name: str, what: str) -> Iterator[None]:
     ``what`` names the command in the message (``convert``, ``download``). The lock is an
     ``flock``: the kernel releases it when the holder dies, however it dies.
     """
-    import fcntl  # POSIX; imported here so that readers of the files never need it
+    try:
+        import fcntl  # POSIX; imported here so that readers of the files never need it
+    except ImportError:
+        raise UsageError(f"{directory}: writing a destination needs a POSIX system (Linux or macOS)") from None
 
     lock_path = directory / name
     with lock_path.open("a+") as handle:

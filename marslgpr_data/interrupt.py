@@ -29,11 +29,6 @@ def _on_sigint(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
-def requested() -> bool:
-    """True once Ctrl-C was pressed under ``handling_sigint``."""
-    return _requested.is_set()
-
-
 def checkpoint() -> None:
     """Raise ``KeyboardInterrupt`` if Ctrl-C was pressed, even if its first raise was lost."""
     if _requested.is_set():

@@ -64,6 +64,14 @@ def _without_crcs(bag: Path) -> None:
     copy.rename(bag)
 
 
+def _damaged_without_crcs(pristine: tuple[Path, str], tmp_path: Path) -> tuple[Path, Path]:
+    """An MCAP bag as a recorder without CRCs writes it, with 16 KiB zeroed in its first chunk."""
+    home, bag = _one_format(pristine, BagFormat.ROS2_MCAP, tmp_path)
+    _without_crcs(bag)
+    fuzzing.Damage("zero", 40_000, 16_384).apply(fuzzing.storage_file(bag), np.random.default_rng(0))
+    return home, bag
+
+
 def test_synth_writes_mcap_as_rosbag2_does_chunked_with_crcs(pristine: tuple[Path, str], tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
@@ -101,10 +109,7 @@ def test_messages_lost_from_a_damaged_bag_are_refused_with_the_counts(
     pristine: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A zeroed region in an MCAP without CRCs: the reader stops early without an error."""
-    home, bag = _one_format(pristine, BagFormat.ROS2_MCAP, tmp_path)
-    _without_crcs(bag)
-    storage = fuzzing.storage_file(bag)
-    fuzzing.Damage("zero", 40_000, 16_384).apply(storage, np.random.default_rng(0))
+    home, bag = _damaged_without_crcs(pristine, tmp_path)
     assert main(["convert", str(home), str(tmp_path / "h5")]) == 1
     (line,) = _errors(capsys)
     assert str(bag) in line and "the bag is damaged" in line and "--allow-partial" in line, line
@@ -115,9 +120,7 @@ def test_messages_lost_from_a_damaged_bag_are_refused_with_the_counts(
 def test_allow_partial_converts_what_can_be_read_and_records_the_loss(
     pristine: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    home, bag = _one_format(pristine, BagFormat.ROS2_MCAP, tmp_path)
-    _without_crcs(bag)
-    fuzzing.Damage("zero", 40_000, 16_384).apply(fuzzing.storage_file(bag), np.random.default_rng(0))
+    home, _ = _damaged_without_crcs(pristine, tmp_path)
     assert main(["convert", str(home), str(tmp_path / "h5"), "--allow-partial"]) == 0
     (warning,) = [w for w in capsys.readouterr().err.splitlines() if "gpr (/gpr/traces): read " in w]
     assert warning.startswith("warning: ") and "messages the bag declares" in warning

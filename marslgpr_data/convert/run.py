@@ -14,17 +14,17 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from .. import interrupt
-from ..atomic import directory_lock, partial_path, remove_orphans, remove_partials
+from ..atomic import directory_lock, partial_path, remove_orphans
 from ..download.manifest import Manifest, load_manifest
 from ..errors import ConfigError, DataError, MarsLGPRError, UsageError
 from ..h5.schema import SequenceFile
-from ..h5.validate import check_sidecar, sidecar
+from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
 from .jobs import ConvertJob, ConvertResult, fingerprint, source_files
 from .params import ConvertParams
@@ -228,8 +228,7 @@ def convert(
         allow_partial=allow_partial,
     )
     _check_destination(dest)
-    with directory_lock(dest, LOCK_NAME, "convert"):
-        remove_orphans(dest)
+    with directory_lock(dest, LOCK_NAME, "convert"), _orphans_removed(dest, local=scheduler is None):
         client = _connect(scheduler, scheduler_timeout_s) if scheduler is not None else None
         if on_plan is not None:
             on_plan(jobs)
@@ -257,6 +256,20 @@ def convert(
             _run_in_processes(todo, workers, on_progress, finish)
     order = {job.name: i for i, job in enumerate(jobs)}
     return sorted(results, key=lambda r: order[r.name])
+
+
+@contextlib.contextmanager
+def _orphans_removed(dest: Path, local: bool) -> Iterator[None]:
+    """Remove unfinished files whose writer is gone, before the run and after it (whatever ends it:
+    a worker killed on Ctrl-C, or one that died). Only for local runs: a Dask worker's pid means
+    nothing on this host."""
+    if local:
+        remove_orphans(dest)
+    try:
+        yield
+    finally:
+        if local:
+            remove_orphans(dest)
 
 
 class _Direct:
@@ -298,15 +311,15 @@ def _run_in_processes(jobs: list[ConvertJob], workers: int, on_progress: OnProgr
         finished = True
     finally:
         if not finished:
-            _stop_workers(pool, [job for future, job in futures.items() if not future.done()])
+            _stop_workers(pool)
         pool.shutdown(wait=finished, cancel_futures=True)
         stop.set()
         drainer.join()
         updates.close()
 
 
-def _stop_workers(pool: ProcessPoolExecutor, unfinished: list[ConvertJob]) -> None:
-    """Kill the pool's workers, wait until they are gone, then remove their unfinished files."""
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill the pool's workers and wait until they are gone (their files are orphans then)."""
     # ProcessPoolExecutor has no public way to stop running tasks before Python 3.14
     # (terminate_workers); its worker processes are in ``_processes``.
     processes = list((getattr(pool, "_processes", None) or {}).values())
@@ -314,11 +327,6 @@ def _stop_workers(pool: ProcessPoolExecutor, unfinished: list[ConvertJob]) -> No
         process.kill()
     for process in processes:
         process.join(timeout=5)
-    for job in unfinished:
-        remove_partials(job.output)
-        remove_partials(sidecar(job.output))
-        if not job.output.exists():
-            sidecar(job.output).unlink(missing_ok=True)
 
 
 def _connect(address: str, timeout_s: float) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 import time
@@ -19,7 +20,7 @@ from ..bags.reader import BagReader
 from ..checksums import sha256
 from ..errors import DataError, OutputError
 from ..h5.schema import sequence_image
-from ..h5.validate import validate_file, write_checksum
+from ..h5.validate import sidecar, validate_file, write_checksum
 from ..topics import REQUIRED_ROLES
 from .align import align
 from .gpr import clean_gpr
@@ -284,10 +285,17 @@ def _wheel_distance(arrays: dict[str, np.ndarray], stamps: np.ndarray) -> np.nda
 
 
 def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
-    """Write, read back and check, give the ``.sha256``, rename into place; or leave nothing."""
+    """Write, read back and check, rename into place, give the ``.sha256``; or leave nothing.
+
+    The old ``.sha256`` goes first and the new one comes last: wherever a kill lands, a file
+    and a ``.sha256`` beside it always belong together, and a file without one reads as an
+    unfinished conversion (``validate`` says so, ``convert`` does it again).
+    """
     tmp = partial_path(output)
+    renamed = False
     try:
         image = sequence_image(arrays, attrs)
+        digest = hashlib.sha256(image).hexdigest()
         output.parent.mkdir(parents=True, exist_ok=True)
         write_file(tmp, image)
         del image
@@ -297,11 +305,15 @@ def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], at
                 f"{name}: the written file {output} failed its own check ({problems[0]}); nothing was kept. "
                 "If the destination disk is sound, please report this with the source bag"
             )
-        write_checksum(tmp, output)
+        sidecar(output).unlink(missing_ok=True)
         os.replace(tmp, output)
+        renamed = True
+        write_checksum(output, digest)
         fsync_directory(output.parent)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
+        if renamed:  # no .sha256 could be written: the new file is not kept either
+            output.unlink(missing_ok=True)
         raise OutputError(
             f"{name}: cannot write {output} ({exc.strerror or exc}); "
             "free space on the destination (or fix its permissions) and run again"

@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..atomic import write_atomically
 from ..checksums import sha256
 from ..errors import DataError, UsageError
 from .manifest import MANIFEST_FORMAT_VERSION, Manifest, file_kind, load_manifest, manifest_to_json, parse_manifest
@@ -102,6 +103,4 @@ def _describe(path: Path, directory: Path) -> dict[str, Any]:
 
 
 def write_manifest(manifest: Manifest, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(manifest_to_json(manifest), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomically(path, (json.dumps(manifest_to_json(manifest), indent=2) + "\n").encode())

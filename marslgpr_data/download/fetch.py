@@ -22,6 +22,7 @@ from pathlib import Path
 
 import requests
 
+from ..atomic import write_atomically
 from ..checksums import HashCancelled, sha256_state
 from ..errors import DataError, OutputError
 from .manifest import FileEntry
@@ -135,9 +136,7 @@ def _start_over(part: Path, meta: Path) -> None:
 
 
 def _save_meta(meta: Path, content: dict) -> None:
-    tmp = meta.with_name(meta.name + ".tmp")
-    tmp.write_text(json.dumps(content))
-    os.replace(tmp, meta)
+    write_atomically(meta, json.dumps(content).encode())
 
 
 def part_path(target: Path) -> Path:

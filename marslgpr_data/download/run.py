@@ -7,7 +7,6 @@ parallel with progress, verify, extract archives, and report every file's outcom
 from __future__ import annotations
 
 import json
-import os
 import queue
 import shutil
 import threading
@@ -24,7 +23,7 @@ import urllib3
 from .. import __version__, interrupt
 from ..atomic import directory_lock, write_atomically
 from ..checksums import sha256
-from ..errors import DataError, MarsLGPRError, OutputError, UsageError
+from ..errors import MarsLGPRError, OutputError, UsageError
 from .archives import Guard, extract_archive
 from .fetch import CHUNK, Cancelled, RetryPolicy, Transfers, fetch, part_path
 from .manifest import (
@@ -34,7 +33,6 @@ from .manifest import (
     Manifest,
     load_manifest,
     manifest_from_bytes,
-    manifest_too_large,
 )
 
 GRACE_S = 1.0
@@ -95,8 +93,6 @@ def mirror_manifest(url: str) -> Manifest:
                 raise UsageError(
                     f"{where}: HTTP {response.status_code}; a mirror must publish manifest.json at its root"
                 )
-            if int(response.headers.get("Content-Length") or 0) > MAX_MANIFEST_BYTES:
-                raise manifest_too_large(where)
             data = _read_at_most(response, MAX_MANIFEST_BYTES + 1)
     except (requests.RequestException, urllib3.exceptions.HTTPError) as exc:
         raise UsageError(f"cannot reach the mirror {where} ({type(exc).__name__}); check the URL") from None
@@ -187,9 +183,7 @@ class VerifiedRecord:
                 "sha256": task.entry.sha256,
             }
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(self._data, indent=1))
-            os.replace(tmp, self.path)
+            write_atomically(self.path, json.dumps(self._data, indent=1).encode())
 
 
 def check_on_disk(task: FileTask, record: VerifiedRecord | None, verify: bool = True) -> str:
@@ -334,7 +328,7 @@ def _fetch_all(
             try:
                 if task.entry.kind == "archive":  # unpacked once per version, even if fetched before
                     _extract(task, dest, listed)
-            except (DataError, OSError) as exc:
+            except (MarsLGPRError, OSError) as exc:
                 report(task, FileOutcome(task.entry.path, "failed", str(exc)))
             else:
                 report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))

@@ -1,7 +1,7 @@
 """Layout of the per-sequence HDF5 file. This module is the only code that knows it.
 
 Every dataset is declared once in ``SCHEMA`` with its dtype, trailing shape, units and meaning;
-``write_sequence`` refuses arrays that do not match, and ``docs/format.md`` documents the same
+``sequence_image`` refuses arrays that do not match, and ``docs/format.md`` documents the same
 table (a test keeps the two in step). Datasets are chunked, gzip-compressed (the filter every
 HDF5 reader has) with byte shuffling, and carry fletcher32 checksums, so a flipped byte is
 caught on read.
@@ -19,7 +19,6 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ..atomic import write_file
 from ..errors import DataError
 
 FORMAT_VERSION = 1
@@ -203,14 +202,6 @@ def sequence_image(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -
             dataset.attrs["description"] = spec.description
         f.flush()
         return f.id.get_file_image()
-
-
-def write_sequence(path: Path, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
-    """Write one sequence file at ``path`` (the caller writes to a temporary name and renames).
-
-    Raises ``OSError`` if the bytes cannot be written; nothing is then left open.
-    """
-    write_file(Path(path), sequence_image(arrays, attrs))
 
 
 def _plain(value: Any) -> Any:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..atomic import write_atomically
 from ..checksums import sha256
 from ..errors import DataError
 from .schema import SCHEMA, SequenceFile
@@ -20,15 +20,9 @@ def sidecar(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
 
-def write_checksum(written: Path, final: Path) -> None:
-    """Write ``final``'s ``.sha256`` file (sha256sum format) for the bytes now at ``written``."""
-    target = sidecar(final)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
-    with tmp.open("w", encoding="utf-8") as f:
-        f.write(f"{sha256(written)}  {final.name}\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, target)
+def write_checksum(path: Path, digest: str) -> None:
+    """Write ``path``'s ``.sha256`` file (sha256sum format) holding ``digest``, the sha256 of its bytes."""
+    write_atomically(sidecar(path), f"{digest}  {path.name}\n".encode())
 
 
 def check_sidecar(path: Path) -> list[str]:

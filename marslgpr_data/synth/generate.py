@@ -17,7 +17,6 @@ complete; ``manifest.json`` is written last. Bad input is refused before anythin
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from ..atomic import write_atomically
 from ..bags import BagFormat
 from ..checksums import sha256
 from ..download.manifest import MANIFEST_FORMAT_VERSION, file_kind
@@ -188,9 +188,7 @@ def synthesize(
             "topics": topics.name,
             "sequences": entries,
         }
-        tmp = out_dir / f".{MANIFEST_NAME}.partial"
-        tmp.write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, out_dir / MANIFEST_NAME)
+        write_atomically(out_dir / MANIFEST_NAME, (json.dumps(manifest, indent=2) + "\n").encode())
     except BaseException as exc:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
