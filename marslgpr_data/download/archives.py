@@ -30,12 +30,11 @@ from typing import IO, Any
 
 from ..errors import ConfigError, DataError, OutputError
 from .fetch import CHUNK, Cancelled
-from .manifest import safe_relative
+from .manifest import ARCHIVE_SUFFIXES, safe_relative
 
 MAX_RATIO = 200
 """An archive may unpack to at most this many times its own size (a bomb guard)."""
 MAX_MEMBER_BYTES = 64 << 30
-ARCHIVE_SUFFIXES = (".zip", ".tar.gz", ".tgz")
 _READ_ERRORS = (
     zipfile.BadZipFile,
     tarfile.TarError,

@@ -22,6 +22,8 @@ MAX_ENTRIES = 100_000
 FILE_KINDS = ("bag", "bag-metadata", "poses", "truth", "archive", "other")
 SPLITS = ("train", "test")
 
+ARCHIVE_SUFFIXES = (".zip", ".tar.gz", ".tgz")
+"""Files of kind ``archive``: the formats ``download`` unpacks."""
 
 def file_kind(path: PurePosixPath | Path) -> str:
     """The manifest kind of a file, from its name."""
@@ -34,7 +36,7 @@ def file_kind(path: PurePosixPath | Path) -> str:
         return "bag-metadata"
     if path.suffix in (".bag", ".mcap", ".db3"):
         return "bag"
-    if name.endswith((".zip", ".tar.gz", ".tgz")):
+    if name.endswith(ARCHIVE_SUFFIXES):
         return "archive"
     return "other"
 
