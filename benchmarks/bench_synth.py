@@ -1,6 +1,6 @@
 """Time ``marslgpr-data synth`` on real-sized sequences; report bag sizes and write throughput.
 
-Cases (DESIGN.md, issue 2): a 10-minute sequence without cameras, and a 2-minute sequence with
+Cases: a 10-minute sequence without cameras, and a 2-minute sequence with
 cameras (about 2.2 GB a minute, like the real bags), each per bag format. For scale, the same
 number of bytes is also written with a plain ``write()`` loop to the same disk: the floor that
 any bag writer sits on.

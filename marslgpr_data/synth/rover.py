@@ -1,7 +1,7 @@
 """The rover's motion, its wheel slip, and the wheel rotation the encoders count.
 
 A drive is a sequence of segments, as a tele-operated survey is: cruises of 30 to 120 s at mostly
-0.05 to 0.2 m/s (DESIGN.md section 5), stops (about 10 % of the time), turns in place and short
+0.05 to 0.2 m/s (see ``docs/synthetic.md``), stops (about 10 % of the time), turns in place and short
 reversals. The commanded speeds reach the body through a first-order lag, and the pose is
 integrated at the IMU rate. Slip is longitudinal, ``s = 1 - v / (omega R)``: on sand the wheels
 turn 25 to 80 % further than the ground moves, so the encoders overstate the distance.

@@ -1,6 +1,6 @@
 """Terrain sites of the synthetic Mars-analog world, each with its subsurface and its slip.
 
-The figures follow DESIGN.md section 5: 10 to 16 point scatterers per square metre in the top
+The figures are those of ``docs/synthetic.md``: 10 to 16 point scatterers per square metre in the top
 1.5 m on the Mars-analog sites, attenuation at most 1 Np/m except clay (about 3 Np/m), slip
 20 to 45 % on sand, about 10 % on rocky ground and about 1 % or less on concrete, raw noise
 0.3 to 0.5 mV. Every sequence draws a new random subsurface from its site's description.
