@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 _BLOCK = 1 << 22
@@ -13,10 +14,13 @@ class HashCancelled(Exception):
     """Hashing stopped because its ``stop`` event was set."""
 
 
-def sha256_state(path: Path, stop: threading.Event | None = None) -> tuple[hashlib._Hash, int]:
+def sha256_state(
+    path: Path, stop: threading.Event | None = None, on_bytes: Callable[[int], None] | None = None
+) -> tuple[hashlib._Hash, int]:
     """A sha256 hasher fed with the whole file, and the file's size (to go on hashing appended bytes).
 
-    ``stop``, when set from another thread, ends the hashing within one block (``HashCancelled``).
+    ``stop``, when set from another thread, ends the hashing within one block (``HashCancelled``);
+    ``on_bytes`` is told the size of each block hashed (for a progress bar).
     """
     digest = hashlib.sha256()
     size = 0
@@ -26,9 +30,11 @@ def sha256_state(path: Path, stop: threading.Event | None = None) -> tuple[hashl
                 raise HashCancelled(str(path))
             digest.update(chunk)
             size += len(chunk)
+            if on_bytes is not None:
+                on_bytes(len(chunk))
     return digest, size
 
 
-def sha256(path: Path, stop: threading.Event | None = None) -> str:
+def sha256(path: Path, stop: threading.Event | None = None, on_bytes: Callable[[int], None] | None = None) -> str:
     """Hex sha256 of a file."""
-    return sha256_state(path, stop)[0].hexdigest()
+    return sha256_state(path, stop, on_bytes)[0].hexdigest()

@@ -22,7 +22,7 @@ def camera_world(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
         config=SynthConfig(duration_s=3.0, cameras=True),
         seed=2,
     )
-    return root, manifest["sequences"][0]["name"]
+    return root, manifest.sequences[0].name
 
 
 @pytest.mark.parametrize("fmt", [BagFormat.ROS1, BagFormat.ROS2_MCAP])

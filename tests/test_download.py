@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from marslgpr_data.catalogue import build_manifest, load_manifest, write_manifest
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
-from marslgpr_data.download import RetryPolicy, build_manifest, download, load_manifest, write_manifest
+from marslgpr_data.download import RetryPolicy, download
 from marslgpr_data.errors import BusyError, ConfigError, DataError, UsageError
 from marslgpr_data.synth import SynthConfig, synthesize
 
@@ -397,7 +398,7 @@ def test_broken_and_updated_archives(tmp_path: Path) -> None:
     ],
 )
 def test_more_refused_manifest_paths(tmp_path: Path, paths: list[str], message: str) -> None:
-    from marslgpr_data.download import parse_manifest
+    from marslgpr_data.catalogue import parse_manifest
 
     files = [{"path": p, "size": 1, "sha256": "0" * 64, "kind": "bag"} for p in paths]
     raw = {"format_version": 1, "dataset": "x", "sequences": [{"name": "s", "files": files}]}

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
+from marslgpr_data.catalogue import build_manifest, load_manifest, write_manifest
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
-from marslgpr_data.download import RetryPolicy, build_manifest, download, load_manifest, write_manifest
+from marslgpr_data.download import RetryPolicy, download
 from marslgpr_data.errors import ConfigError, DataError
 
 from .httpserver import FileServer

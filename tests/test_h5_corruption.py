@@ -19,7 +19,7 @@ import pytest
 
 from marslgpr_data import SequenceDataset
 from marslgpr_data.cli import main
-from marslgpr_data.datasets.sequence_dataset import catalogue
+from marslgpr_data.datasets.sequence_dataset import converted_sequences
 from marslgpr_data.errors import DataError
 from marslgpr_data.h5.validate import sidecar, validate_file
 
@@ -113,7 +113,7 @@ def test_the_dataset_raises_data_error_naming_the_file(
     dest, target = _corrupt_copy(h5_world, tmp_path, locate)
     sidecar(target).unlink()  # so that only the HDF5 layer can notice
     try:
-        catalogue(dest)
+        converted_sequences(dest)
         ds = SequenceDataset(dest, filters=None)
         for name in ds.sequences:  # the first window of each sequence reads all its arrays
             ds[int(ds.windows_of(name)[0])]

@@ -144,7 +144,7 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     outside DIRECTORY is refused. Serve DIRECTORY over HTTP and users can fetch it with
     `marslgpr-data download --mirror URL --dest DIR`.
     """
-    from ..download import build_manifest, write_manifest
+    from ..catalogue import build_manifest, write_manifest
 
     def warn(message: str) -> None:
         stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)

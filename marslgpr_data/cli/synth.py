@@ -82,14 +82,14 @@ def synth(
     table = Table(title=f"written to {out_dir}")
     for column in ("sequence", "split", "site", "duration", "files", "size"):
         table.add_column(column)
-    for entry in manifest["sequences"]:
-        size = sum(f["size"] for f in entry["files"])
+    for entry in manifest.sequences:
+        size = sum(f.size or 0 for f in entry.files)
         table.add_row(
-            entry["name"],
-            entry["split"],
-            entry["synthetic"]["site"],
-            f"{entry['synthetic']['duration_s']:g} s",
-            str(len(entry["files"])),
+            entry.name,
+            entry.split,
+            entry.info["synthetic"]["site"],
+            f"{entry.info['synthetic']['duration_s']:g} s",
+            str(len(entry.files)),
             f"{size / 1e6:,.1f} MB",
         )
     Console().print(table)

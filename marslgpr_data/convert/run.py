@@ -21,8 +21,8 @@ from typing import Any
 
 from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
-from ..download.manifest import Manifest, load_manifest
-from ..errors import ConfigError, DataError, MarsLGPRError, UsageError
+from ..catalogue import Catalogue
+from ..errors import DataError, MarsLGPRError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
@@ -88,35 +88,6 @@ def plan_jobs(
             )
         )
     return jobs
-
-
-class Catalogue:
-    """Which dataset a sequence belongs to and its split, from the manifests that list it: a
-    ``manifest.json`` in or above SRC (written by synth, a mirror or ``manifest build``), else
-    the shipped manifest of the topic file's dataset."""
-
-    def __init__(self, manifests: list[Manifest], fallback: str) -> None:
-        self.manifests = manifests
-        self.fallback = fallback
-
-    @classmethod
-    def around(cls, src: Path, dataset: str) -> Catalogue:
-        found = []
-        start = src if src.is_dir() else src.parent
-        for place in [start, *list(start.parents)[:2]]:
-            if (place / "manifest.json").is_file():
-                with contextlib.suppress(ConfigError):
-                    found.append(load_manifest(place / "manifest.json"))
-        with contextlib.suppress(ConfigError):
-            found.append(load_manifest(dataset))
-        return cls(found, dataset)
-
-    def describe(self, sequence: str) -> tuple[str, str | None]:
-        for manifest in self.manifests:
-            for entry in manifest.sequences:
-                if entry.name == sequence:
-                    return manifest.dataset, entry.split
-        return self.fallback, None
 
 
 def _check_destination(dest: Path) -> None:

@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
 from ..errors import UsageError
 from .filters import FilterChain, Step
-from .sequence_dataset import SequenceDataset, catalogue
+from .sequence_dataset import SequenceDataset, converted_sequences
 
 if importlib.util.find_spec("lightning") is not None:
     from lightning.pytorch import LightningDataModule as _Base
@@ -95,11 +95,11 @@ class MarsLGPRDataModule(_Base):
 
     def prepare_data(self) -> None:
         """Nothing to download: check that the converted files are there and readable."""
-        catalogue(self.root, self.manifest)
+        converted_sequences(self.root, self.manifest)
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit", "validate") and self.train is None:
-            names = [n for n, (_, split) in catalogue(self.root, self.manifest).items() if split == "train"]
+            names = [n for n, (_, split) in converted_sequences(self.root, self.manifest).items() if split == "train"]
             if not names:
                 raise UsageError(
                     f"{self.root}: no sequence of the train split; check the files' split (marslgpr-data info)"

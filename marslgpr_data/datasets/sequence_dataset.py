@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..download.manifest import load_manifest
+from ..catalogue import load_manifest
 from ..errors import DataError, UsageError
 from ..h5 import open_sequence
 from .filters import FilterChain, Step, resolve_filters
@@ -32,7 +32,7 @@ class _Arrays:
     valid: np.ndarray
 
 
-def catalogue(root: Path, manifest: str | Path | None = None) -> dict[str, tuple[Path, str | None]]:
+def converted_sequences(root: Path, manifest: str | Path | None = None) -> dict[str, tuple[Path, str | None]]:
     """Every converted sequence under ``root``: its file and its split (the one recorded at
     conversion, or the one ``manifest`` gives). Refuses files of another format version."""
     if not root.is_dir():
@@ -118,7 +118,7 @@ class SequenceDataset(Dataset):
         self.transforms = transforms
         self.require_reference = require_reference
         self.cache_filtered = cache_filtered
-        known = catalogue(self.root, manifest)
+        known = converted_sequences(self.root, manifest)
         if sequences is not None:
             unknown = [s for s in sequences if s not in known]
             if unknown:

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
+from ..catalogue.manifest import ARCHIVE_SUFFIXES, safe_relative
 from ..errors import ConfigError, DataError, OutputError
 from .fetch import CHUNK, Cancelled
-from .manifest import ARCHIVE_SUFFIXES, safe_relative
 
 MAX_RATIO = 200
 """An archive may unpack to at most this many times its own size (a bomb guard)."""

@@ -23,9 +23,9 @@ from pathlib import Path
 import requests
 
 from ..atomic import write_atomically
+from ..catalogue.manifest import FileEntry
 from ..checksums import HashCancelled, sha256_state
 from ..errors import DataError, OutputError
-from .manifest import FileEntry
 
 CHUNK = 1 << 16
 """Bytes per write: small, so a dropped connection loses little of what arrived."""

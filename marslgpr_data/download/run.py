@@ -22,11 +22,7 @@ import urllib3
 
 from .. import __version__, interrupt
 from ..atomic import directory_lock, write_atomically
-from ..checksums import sha256
-from ..errors import MarsLGPRError, OutputError, UsageError
-from .archives import Guard, extract_archive
-from .fetch import CHUNK, Cancelled, RetryPolicy, Transfers, fetch, part_path
-from .manifest import (
+from ..catalogue.manifest import (
     MAX_MANIFEST_BYTES,
     STATE_DIR,
     FileEntry,
@@ -34,6 +30,10 @@ from .manifest import (
     load_manifest,
     manifest_from_bytes,
 )
+from ..checksums import sha256
+from ..errors import MarsLGPRError, OutputError, UsageError
+from .archives import Guard, extract_archive
+from .fetch import CHUNK, Cancelled, RetryPolicy, Transfers, fetch, part_path
 
 GRACE_S = 1.0
 """After Ctrl-C, how long the files in flight get to stop and close their ``.part``."""

@@ -16,21 +16,17 @@ complete; ``manifest.json`` is written last. Bad input is refused before anythin
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .. import __version__
-from ..atomic import write_atomically
 from ..bags import BagFormat
-from ..checksums import sha256
-from ..download.manifest import MANIFEST_FORMAT_VERSION, file_kind
+from ..catalogue import FileEntry, Manifest, SequenceEntry, write_manifest
 from ..errors import OutputError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
@@ -38,6 +34,7 @@ from .sequence import SynthConfig, simulate
 from .sites import SITES, get_site
 
 MANIFEST_NAME = "manifest.json"
+SYNTHETIC_DATASET = "marslgpr-synthetic"
 MDRS_TIMEZONE = timezone(timedelta(hours=-7), "MST")
 """Sequence names are the local time at the Mars Desert Research Station."""
 
@@ -104,7 +101,7 @@ def synthesize(
     test_sequences: int | None = None,
     topics: TopicMap | None = None,
     on_sequence: Callable[[SequencePlan, int], Callable[[int], None] | None] | None = None,
-) -> dict[str, Any]:
+) -> Manifest:
     """Simulate ``sequences`` sequences and write them under ``out_dir``; return the manifest.
 
     ``on_sequence(plan, total_messages)`` is called before each sequence is written and may
@@ -112,83 +109,20 @@ def synthesize(
     """
     config = config or SynthConfig()
     out_dir = Path(out_dir)
-    if sequences < 1:
-        raise UsageError(f"--sequences must be at least 1, not {sequences}")
-    if test_sequences is not None and not 0 <= test_sequences <= sequences:
-        raise UsageError(f"--test-sequences must lie between 0 and --sequences ({sequences}), not {test_sequences}")
-    if not config.duration_s > 0:
-        raise UsageError(f"--duration must be a positive number of seconds, not {config.duration_s:g}")
-    if not sites:
-        raise UsageError(f"give at least one site; choose from {', '.join(SITES)}")
-    site_specs = [get_site(name) for name in sites]
-    try:
-        fmts = list(dict.fromkeys(BagFormat(f) for f in formats))
-    except ValueError:
-        raise UsageError(f"unknown format in {list(formats)}; choose from {', '.join(BagFormat)}") from None
+    fmts = _check_request(out_dir, sequences, sites, formats, config, test_sequences)
     topics = topics or load_topics()
-    _check_output_dir(out_dir)
-    needed = estimate_bytes(sequences, config, fmts)
-    probe = out_dir if out_dir.exists() else next(p for p in out_dir.absolute().parents if p.exists())
-    free = shutil.disk_usage(probe).free
-    if needed > free:
-        raise UsageError(
-            f"{out_dir}: about {needed / 1e9:.1f} GB needed but {free / 1e9:.1f} GB free; "
-            "write elsewhere, or use fewer sequences, a shorter --duration or --no-cameras"
-        )
-
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     entries = []
     staging: Path | None = None
     try:
         for plan in plan_sequences(sequences, config.duration_s, sites, seed, test_sequences):
-            site = site_specs[plan.index % len(site_specs)]
-            start_ns = int(plan.start.timestamp()) * 1_000_000_000
-            seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
             staging = out_dir / f".{plan.name}.partial"
-            progress = on_sequence(plan, sum(seq.message_counts().values())) if on_sequence else None
-            write_bags(seq, staging, fmts, topics, progress)
-            write_reference(seq, staging / topics.reference_path(plan.name))
-            write_truth(seq, staging / f"{plan.name}_truth.npz")
-            staging.rename(out_dir / plan.name)
+            entries.append(_write_sequence(plan, staging, out_dir, fmts, config, seed, topics, on_sequence))
             staging = None
-            final = out_dir / plan.name
-            files = [
-                {
-                    "path": p.relative_to(out_dir).as_posix(),
-                    "size": p.stat().st_size,
-                    "sha256": sha256(p),
-                    "kind": file_kind(p),
-                }
-                for p in sorted(final.rglob("*"))
-                if p.is_file()
-            ]
-            entries.append(
-                {
-                    "name": plan.name,
-                    "split": plan.split,
-                    "files": files,
-                    "synthetic": {
-                        "site": site.name,
-                        "duration_s": config.duration_s,
-                        "seed": [seed, plan.index],
-                        "start_time": plan.start.isoformat(),
-                        "formats": [f.value for f in fmts],
-                        "cameras": config.cameras,
-                        "slip_mean": float(seq.slip.mean()),
-                        "message_counts": seq.message_counts(),
-                    },
-                }
-            )
-        manifest = {
-            "format_version": MANIFEST_FORMAT_VERSION,
-            "dataset": "marslgpr-synthetic",
-            "generator": f"marslgpr-data {__version__} synth",
-            "seed": seed,
-            "topics": topics.name,
-            "sequences": entries,
-        }
-        write_atomically(out_dir / MANIFEST_NAME, (json.dumps(manifest, indent=2) + "\n").encode())
+        info = {"generator": f"marslgpr-data {__version__} synth", "seed": seed, "topics": topics.name}
+        manifest = Manifest(SYNTHETIC_DATASET, tuple(entries), (), info, str(out_dir / MANIFEST_NAME))
+        write_manifest(manifest, out_dir / MANIFEST_NAME)
     except BaseException as exc:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
@@ -202,3 +136,72 @@ def synthesize(
             ) from exc
         raise
     return manifest
+
+
+def _check_request(
+    out_dir: Path,
+    sequences: int,
+    sites: Sequence[str],
+    formats: Sequence[BagFormat | str],
+    config: SynthConfig,
+    test_sequences: int | None,
+) -> list[BagFormat]:
+    """Refuse bad input, and a run that cannot fit, before anything is written."""
+    if sequences < 1:
+        raise UsageError(f"--sequences must be at least 1, not {sequences}")
+    if test_sequences is not None and not 0 <= test_sequences <= sequences:
+        raise UsageError(f"--test-sequences must lie between 0 and --sequences ({sequences}), not {test_sequences}")
+    if not config.duration_s > 0:
+        raise UsageError(f"--duration must be a positive number of seconds, not {config.duration_s:g}")
+    if not sites:
+        raise UsageError(f"give at least one site; choose from {', '.join(SITES)}")
+    for name in sites:
+        get_site(name)
+    try:
+        fmts = list(dict.fromkeys(BagFormat(f) for f in formats))
+    except ValueError:
+        raise UsageError(f"unknown format in {list(formats)}; choose from {', '.join(BagFormat)}") from None
+    _check_output_dir(out_dir)
+    needed = estimate_bytes(sequences, config, fmts)
+    probe = out_dir if out_dir.exists() else next(p for p in out_dir.absolute().parents if p.exists())
+    free = shutil.disk_usage(probe).free
+    if needed > free:
+        raise UsageError(
+            f"{out_dir}: about {needed / 1e9:.1f} GB needed but {free / 1e9:.1f} GB free; "
+            "write elsewhere, or use fewer sequences, a shorter --duration or --no-cameras"
+        )
+    return fmts
+
+
+def _write_sequence(
+    plan: SequencePlan,
+    staging: Path,
+    out_dir: Path,
+    fmts: list[BagFormat],
+    config: SynthConfig,
+    seed: int,
+    topics: TopicMap,
+    on_sequence: Callable[[SequencePlan, int], Callable[[int], None] | None] | None,
+) -> SequenceEntry:
+    """Simulate one sequence, write it into ``staging``, rename it into place; its manifest entry."""
+    site = get_site(plan.site)
+    start_ns = int(plan.start.timestamp()) * 1_000_000_000
+    seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
+    progress = on_sequence(plan, sum(seq.message_counts().values())) if on_sequence else None
+    write_bags(seq, staging, fmts, topics, progress)
+    write_reference(seq, staging / topics.reference_path(plan.name))
+    write_truth(seq, staging / f"{plan.name}_truth.npz")
+    final = out_dir / plan.name
+    staging.rename(final)
+    files = tuple(FileEntry.describe(p, out_dir) for p in sorted(final.rglob("*")) if p.is_file())
+    synthetic = {
+        "site": site.name,
+        "duration_s": config.duration_s,
+        "seed": [seed, plan.index],
+        "start_time": plan.start.isoformat(),
+        "formats": [f.value for f in fmts],
+        "cameras": config.cameras,
+        "slip_mean": float(seq.slip.mean()),
+        "message_counts": seq.message_counts(),
+    }
+    return SequenceEntry(plan.name, plan.split, files, {"synthetic": synthetic})

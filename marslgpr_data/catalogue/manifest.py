@@ -1,17 +1,24 @@
 """Dataset manifests: what a dataset is, its sequences and splits, and every file with its
 size and sha256. One JSON file per dataset in ``manifests/``; format documented in
 ``docs/download.md``. What is not known is left ``null`` and the downloader says so.
+
+Every layer reads manifests (convert for a sequence's split, datasets for splits, synth and
+``manifest build`` to write one, download for what to fetch), so this module imports nothing
+but the package's base (errors, resources, checksums, atomic).
 """
 
 from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from ..errors import ConfigError
+from ..atomic import write_atomically
+from ..checksums import sha256
+from ..errors import ConfigError, DataError
 from ..resources import manifests_dir
 
 MANIFEST_FORMAT_VERSION = 1
@@ -21,9 +28,11 @@ MAX_ENTRIES = 100_000
 """The most files (and the most sequences) a manifest may list."""
 FILE_KINDS = ("bag", "bag-metadata", "poses", "truth", "archive", "other")
 SPLITS = ("train", "test")
+"""The splits a sequence can belong to (or none: ``null``)."""
 
 ARCHIVE_SUFFIXES = (".zip", ".tar.gz", ".tgz")
 """Files of kind ``archive``: the formats ``download`` unpacks."""
+
 
 def file_kind(path: PurePosixPath | Path) -> str:
     """The manifest kind of a file, from its name."""
@@ -53,12 +62,24 @@ class FileEntry:
     def known(self) -> bool:
         return self.size is not None and self.sha256 is not None
 
+    @classmethod
+    def describe(cls, path: Path, root: Path, on_bytes: Callable[[int], None] | None = None) -> FileEntry:
+        """The entry of a file on disk below ``root``: its size, sha256 and kind (the one way
+        synth and ``manifest build`` list a file). ``on_bytes`` is told the bytes hashed."""
+        try:
+            size = path.stat().st_size
+            return cls(path.relative_to(root).as_posix(), size, sha256(path, on_bytes=on_bytes), file_kind(path))
+        except OSError as exc:
+            raise DataError(f"{path}: cannot read ({exc.strerror or exc}); fix its permissions or remove it") from None
+
 
 @dataclass(frozen=True)
 class SequenceEntry:
     name: str
     split: str | None
     files: tuple[FileEntry, ...]
+    info: dict[str, Any] = field(default_factory=dict)
+    """Any other fields of the sequence (``synthetic``: how synth made it): kept, never interpreted."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +168,9 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
         _require(name not in names, source, f"sequence {name!r} is listed twice")
         names.add(name)
         split = seq.get("split")
-        _require(split is None or split in SPLITS, source, f"sequence {name!r}: split must be train, test or null")
+        _require(
+            split is None or split in SPLITS, source, f"sequence {name!r}: split must be {', '.join(SPLITS)} or null"
+        )
         files_raw = seq.get("files", [])
         _require(isinstance(files_raw, list), source, f"sequence {name!r}: 'files' must be a list")
         files = []
@@ -174,7 +197,8 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
             )
             _require(kind in FILE_KINDS, source, f"{path}: kind must be one of {', '.join(FILE_KINDS)}")
             files.append(FileEntry(path, size, digest, kind))
-        sequences.append(SequenceEntry(name, split, tuple(files)))
+        extra = {k: v for k, v in seq.items() if k not in ("name", "split", "files")}
+        sequences.append(SequenceEntry(name, split, tuple(files), extra))
     folders = {str(parent) for path in paths for parent in PurePosixPath(path).parents}
     clash = sorted(paths & folders)
     _require(
@@ -237,7 +261,13 @@ def manifest_to_json(manifest: Manifest) -> dict[str, Any]:
                 "name": s.name,
                 "split": s.split,
                 "files": [{"path": f.path, "size": f.size, "sha256": f.sha256, "kind": f.kind} for f in s.files],
+                **s.info,
             }
             for s in manifest.sequences
         ],
     }
+
+
+def write_manifest(manifest: Manifest, path: Path) -> None:
+    """Write ``manifest`` as JSON, atomically: the one writer of manifest files."""
+    write_atomically(path, (json.dumps(manifest_to_json(manifest), indent=2) + "\n").encode())

@@ -2,27 +2,28 @@
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
-from ..atomic import write_atomically
-from ..checksums import sha256
 from ..errors import DataError, UsageError
-from .manifest import MANIFEST_FORMAT_VERSION, Manifest, file_kind, load_manifest, manifest_to_json, parse_manifest
+from .manifest import FileEntry, Manifest, SequenceEntry, load_manifest, manifest_to_json, parse_manifest
 
 SKIP = {"manifest.json"}
 
 
 def build_manifest(
-    directory: Path, base_url: str | None, dataset: str | None = None, on_warning: Callable[[str], None] | None = None
+    directory: Path,
+    base_url: str | None,
+    dataset: str | None = None,
+    on_warning: Callable[[str], None] | None = None,
+    on_bytes: Callable[[int], None] | None = None,
 ) -> Manifest:
     """A manifest of every file below ``directory``: one sequence per top-level directory
-    (or per loose file). Splits and descriptive fields of an existing ``manifest.json`` there
-    are kept.
+    (or per loose file). The splits, the descriptive fields (``generator``, ``topics``, ...)
+    and each sequence's own fields (``synthetic``) of an existing ``manifest.json`` there are
+    kept. ``on_bytes`` is told the bytes hashed as they are (see ``published_bytes`` for the total).
 
     Symbolic links: one to a file inside ``directory`` is listed like that file; a dangling
     one, or one to a directory (never followed), is skipped with a warning (``on_warning``, or
@@ -32,26 +33,37 @@ def build_manifest(
     if not directory.is_dir():
         raise UsageError(f"{directory}: not a directory")
     warn = on_warning or (lambda message: warnings.warn(message, stacklevel=3))
-    previous = load_manifest(directory / "manifest.json") if (directory / "manifest.json").is_file() else None
-    splits = {s.name: s.split for s in previous.sequences} if previous else {}
+    path = directory / "manifest.json"
+    previous = load_manifest(path) if path.is_file() else None
+    before = {s.name: s for s in previous.sequences} if previous else {}
+    sequences = []
+    for name, paths in _groups(directory, warn).items():
+        old = before.get(name)
+        files = tuple(FileEntry.describe(p, directory, on_bytes) for p in paths)
+        sequences.append(SequenceEntry(name, old.split if old else None, files, old.info if old else {}))
+    mirrors = (base_url.rstrip("/"),) if base_url else (previous.mirrors if previous else ())
+    built = Manifest(
+        dataset or (previous.dataset if previous else directory.name),
+        tuple(sequences),
+        mirrors,
+        previous.info if previous else {},
+        str(path),
+    )
+    return parse_manifest(manifest_to_json(built), str(path))  # the same checks as any manifest
+
+
+def published_bytes(directory: Path) -> int:
+    """How many bytes ``build_manifest`` will hash (links skipped silently here)."""
+    return sum(p.stat().st_size for paths in _groups(directory, lambda _: None).values() for p in paths)
+
+
+def _groups(directory: Path, warn: Callable[[str], None]) -> dict[str, list[Path]]:
     groups: dict[str, list[Path]] = {}
     for path in _published_files(directory, warn):
         rel = path.relative_to(directory)
         key = rel.parts[0] if len(rel.parts) > 1 else path.stem
         groups.setdefault(key, []).append(path)
-    sequences: list[dict[str, Any]] = []
-    for name in sorted(groups):
-        files = [_describe(p, directory) for p in groups[name]]
-        sequences.append({"name": name, "split": splits.get(name), "files": files})
-    info = previous.info if previous else {}
-    raw = {
-        "format_version": MANIFEST_FORMAT_VERSION,
-        "dataset": dataset or (previous.dataset if previous else directory.name),
-        **{k: v for k, v in info.items() if k not in ("generator",)},
-        "mirrors": [base_url.rstrip("/")] if base_url else list(previous.mirrors if previous else []),
-        "sequences": sequences,
-    }
-    return parse_manifest(raw, str(directory / "manifest.json"))
+    return dict(sorted(groups.items()))
 
 
 def _published_files(directory: Path, warn: Callable[[str], None]) -> list[Path]:
@@ -88,19 +100,3 @@ def _check_link(link: Path, directory: Path, inside: Path) -> None:
     target = link.resolve()
     if target != inside and inside not in target.parents:
         raise DataError(f"{link}: refusing a link to {target}, outside {directory}; copy it in or remove the link")
-
-
-def _describe(path: Path, directory: Path) -> dict[str, Any]:
-    try:
-        return {
-            "path": path.relative_to(directory).as_posix(),
-            "size": path.stat().st_size,
-            "sha256": sha256(path),
-            "kind": file_kind(path),
-        }
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read ({exc.strerror or exc}); fix its permissions or remove it") from None
-
-
-def write_manifest(manifest: Manifest, path: Path) -> None:
-    write_atomically(path, (json.dumps(manifest_to_json(manifest), indent=2) + "\n").encode())
