@@ -20,6 +20,20 @@ class UsageError(MarsLGPRError):
     exit_code = 2
 
 
+class ParameterError(UsageError, ValueError):
+    """A bad argument to a library function or class.
+
+    The message names the parameter as a Python caller spells it (``workers must be at least
+    1, not 0``); the CLI shows the flag instead (``--workers``). It is also a ``ValueError``,
+    what Python callers expect of a bad value.
+    """
+
+    def __init__(self, parameter: str, problem: str) -> None:
+        self.parameter = parameter
+        self.problem = problem
+        super().__init__(f"{parameter} {problem}")
+
+
 class ConfigError(MarsLGPRError):
     """A shipped or user-supplied configuration file is missing or malformed."""
 

@@ -15,9 +15,11 @@ import click
 from .. import interrupt
 from ..errors import MarsLGPRError
 from . import convert, download, synth  # noqa: F401  (each module registers its commands)
-from ._common import app, stderr
+from ._common import add_verbosity, app, stderr
 
 __all__ = ["app", "main"]
+
+add_verbosity(app)
 
 
 def main(argv: list[str] | None = None) -> int:

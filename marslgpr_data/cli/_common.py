@@ -30,6 +30,65 @@ def app() -> None:
     """The MarsLGPR GPR rover dataset: synthesize, download, convert and inspect sequences."""
 
 
+def _remember(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    ctx.meta[f"marslgpr.{param.name}"] = value or ctx.meta.get(f"marslgpr.{param.name}", False)
+    if ctx.meta.get("marslgpr.quiet") and ctx.meta.get("marslgpr.verbose"):
+        raise click.UsageError("--quiet and --verbose exclude each other; give one", ctx)
+
+
+def add_verbosity(group: click.Group) -> None:
+    """Give every command of ``group`` (and of its subgroups) ``--quiet`` and ``--verbose``."""
+    for command in group.commands.values():
+        if isinstance(command, click.Group):
+            add_verbosity(command)
+            continue
+        command.params += [
+            click.Option(
+                ["-q", "--quiet"],
+                is_flag=True,
+                expose_value=False,
+                callback=_remember,
+                help="Print only errors and warnings: no progress, no summary.",
+            ),
+            click.Option(
+                ["-v", "--verbose"],
+                is_flag=True,
+                expose_value=False,
+                callback=_remember,
+                help="Also say what is done and why (what is skipped, which path was read).",
+            ),
+        ]
+
+
+def quiet() -> bool:
+    """``--quiet`` was given to the running command."""
+    ctx = click.get_current_context(silent=True)
+    return bool(ctx and ctx.meta.get("marslgpr.quiet"))
+
+
+def verbose() -> bool:
+    """``--verbose`` was given to the running command."""
+    ctx = click.get_current_context(silent=True)
+    return bool(ctx and ctx.meta.get("marslgpr.verbose"))
+
+
+def say(message: str) -> None:
+    """A result line on stdout, unless ``--quiet``."""
+    if not quiet():
+        click.echo(message)
+
+
+def detail(message: str) -> None:
+    """A line on stderr only with ``--verbose``."""
+    if verbose():
+        stderr.print(message, markup=False, highlight=False, soft_wrap=True)
+
+
+def warn(message: str) -> None:
+    """``warning: ...`` on stderr, always (also with ``--quiet``)."""
+    stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+
+
 def human_bytes(n: int) -> str:
     return f"{n / 1e9:.2f} GB" if n >= 1e8 else f"{n / 1e6:.1f} MB"
 
@@ -42,6 +101,7 @@ def progress_bytes() -> Progress:
         TransferSpeedColumn(),
         TimeRemainingColumn(),
         console=stderr,
+        disable=quiet(),
     )
 
 
@@ -59,6 +119,7 @@ def progress_messages() -> Progress:
         TextColumn("{task.fields[unit]}"),
         TimeElapsedColumn(),
         console=stderr,
+        disable=quiet(),
     )
 
 
