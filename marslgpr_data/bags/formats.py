@@ -1,4 +1,4 @@
-"""The raw log formats the toolkit reads and the synthetic world writes."""
+"""The raw log formats the toolkit reads and the synthetic world writes: their names, once."""
 
 from __future__ import annotations
 
@@ -24,3 +24,18 @@ class BagFormat(StrEnum):
         if self is BagFormat.ROS1:
             return sequence_dir / self.value / f"{sequence}.bag"
         return sequence_dir / self.value / sequence
+
+
+MCAP_FILE = "mcap"
+"""A standalone ``.mcap`` file (no rosbag2 ``metadata.yaml`` beside it): read, never written."""
+
+FORMAT_PREFERENCE: tuple[str, ...] = (BagFormat.ROS2_SQLITE, BagFormat.ROS1, BagFormat.ROS2_MCAP, MCAP_FILE)
+"""Every format the converter reads, in the order it picks one when a sequence has several.
+
+SQLite storage comes first because it indexes messages by topic, so the converter reads the
+GPR, IMU and wheel rows without touching the camera images that make up most of a bag; ROS1
+and MCAP interleave them in chunks.
+"""
+
+FILE_SUFFIXES: dict[str, str] = {".bag": BagFormat.ROS1, ".mcap": MCAP_FILE, ".db3": BagFormat.ROS2_SQLITE}
+"""Bag files by suffix (a .db3 or .mcap inside a ROS2 bag directory belongs to that directory)."""

@@ -11,6 +11,7 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from ..bags.formats import FORMAT_PREFERENCE
 from ..errors import UsageError
 from ..platform import HUSKY
 from ._common import add_task, app, progress_messages, stderr, stop
@@ -31,8 +32,8 @@ from ._common import add_task, app, progress_messages, stderr, stop
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(["ros2-sqlite", "ros1", "ros2-mcap", "mcap"]),
-    help="Read this format when a sequence has several (default: first of ros2-sqlite, ros1, ros2-mcap, mcap).",
+    type=click.Choice([str(f) for f in FORMAT_PREFERENCE]),
+    help=f"Read this format when a sequence has several (default: the first of {', '.join(FORMAT_PREFERENCE)}).",
 )
 @click.option("--workers", default=1, show_default=True, help="Sequences converted in parallel, one process each.")
 @click.option(
@@ -84,7 +85,7 @@ def convert(
     stacked; wheels, IMU and odometry are extracted; the reference poses are aligned onto every
     GPR stamp. Up-to-date outputs are skipped. One failing sequence does not stop the others.
     """
-    from ..convert import ConvertParams
+    from ..convert import ConvertParams, ConvertStatus
     from ..convert import convert as run_convert
 
     if scheduler is not None and workers != 1:
@@ -135,7 +136,7 @@ def convert(
     for column in ("sequence", "status", "traces", "masked", "seconds", "note"):
         table.add_column(column)
     for r in results:
-        note = r.message if r.status != "converted" else "; ".join(r.warnings)
+        note = r.message if r.status is not ConvertStatus.CONVERTED else "; ".join(r.warnings)
         table.add_row(
             r.name,
             r.status,
@@ -146,9 +147,9 @@ def convert(
         )
     Console().print(table)
     for r in results:
-        for warning in r.warnings if r.status == "converted" else []:
+        for warning in r.warnings if r.status is ConvertStatus.CONVERTED else []:
             stderr.print(f"warning: {r.name}: {warning}", markup=False, highlight=False, soft_wrap=True)
-    failed = [r for r in results if r.status == "failed"]
+    failed = [r for r in results if r.status is ConvertStatus.FAILED]
     for r in failed:
         stderr.print(f"error: {r.message}", markup=False, highlight=False, soft_wrap=True)
     if failed:

@@ -8,9 +8,10 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from ..bags.formats import BagFormat
 from ._common import app, progress_messages, stop, task_advancer
 
-FORMAT_CHOICES = ("ros1", "ros2-mcap", "ros2-sqlite", "all")
+FORMAT_CHOICES = (*(f.value for f in BagFormat), "all")
 
 
 @app.command()
@@ -60,7 +61,6 @@ def synth(
     RTAB-Map-like reference pose file, the truth, and a manifest.json with the size and sha256
     of every file. OUT_DIR must be new or empty.
     """
-    from ..bags import BagFormat
     from ..synth import SynthConfig, synthesize
 
     formats = list(BagFormat) if fmt == "all" else [BagFormat(fmt)]

@@ -1,9 +1,10 @@
 """Raw bags to one HDF5 file per sequence: GPR cleaning, wheels, IMU, aligned reference poses."""
 
-from .jobs import ConvertJob, ConvertResult
+from ..bags.formats import FORMAT_PREFERENCE
+from .jobs import ConvertJob, ConvertResult, ConvertStatus
 from .params import ConvertParams
 from .run import convert, is_up_to_date, plan_jobs
-from .sources import FORMAT_PREFERENCE, find_sequences
+from .sources import find_sequences
 
 
 def __getattr__(name: str) -> object:
@@ -19,6 +20,7 @@ __all__ = [
     "ConvertJob",
     "ConvertParams",
     "ConvertResult",
+    "ConvertStatus",
     "convert",
     "convert_sequence",
     "find_sequences",

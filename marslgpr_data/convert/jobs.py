@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -34,10 +35,18 @@ class ConvertJob:
     """Convert what can be read of a damaged bag (messages lost are recorded as warnings)."""
 
 
+class ConvertStatus(StrEnum):
+    CONVERTED = "converted"
+    SKIPPED = "skipped"
+    """An up-to-date output exists (same sources, parameters, topics and format)."""
+    FAILED = "failed"
+    """Nothing was written; ``ConvertResult.message`` says why."""
+
+
 @dataclass
 class ConvertResult:
     name: str
-    status: str  # converted, skipped, failed
+    status: ConvertStatus
     output: Path
     message: str = ""
     counts: dict[str, int] = field(default_factory=dict)

@@ -21,14 +21,15 @@ from typing import Any
 
 from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
+from ..bags.formats import FORMAT_PREFERENCE
 from ..catalogue import Catalogue
-from ..errors import DataError, MarsLGPRError, UsageError
+from ..errors import DataError, MarsLGPRError, ParameterError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
-from .jobs import ConvertJob, ConvertResult, fingerprint, source_files
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, fingerprint, source_files
 from .params import ConvertParams
-from .sources import FORMAT_PREFERENCE, find_sequences
+from .sources import find_sequences
 from .workers import die_with_parent
 
 OnProgress = Callable[[str, int, int], None]
@@ -72,7 +73,7 @@ def plan_jobs(
     allow_partial: bool = False,
 ) -> list[ConvertJob]:
     if fmt is not None and fmt not in FORMAT_PREFERENCE:
-        raise UsageError(f"unknown --format {fmt!r}; choose from {', '.join(FORMAT_PREFERENCE)}")
+        raise ParameterError("fmt", f"must be one of {', '.join(FORMAT_PREFERENCE)}, not {fmt!r}")
     found = find_sequences(src, topics, list(sequences) if sequences else None)
     chosen = [seq for seq in found if fmt is None or fmt in seq.bags] if not sequences else found
     if not chosen:
@@ -119,7 +120,9 @@ def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
     except Exception as exc:  # a bag the checks above did not foresee: fail this sequence, not the run
         sources = ", ".join(str(p) for p in job.bag.paths)
         message = f"{sources}: unexpected {type(exc).__name__} ({exc}); please report it with the bag"
-    return ConvertResult(job.name, "failed", job.output, message=message, seconds=time.perf_counter() - start)
+    return ConvertResult(
+        job.name, ConvertStatus.FAILED, job.output, message=message, seconds=time.perf_counter() - start
+    )
 
 
 _worker_progress: Any = None
@@ -145,7 +148,10 @@ def _collect(future: Any, job: ConvertJob) -> ConvertResult:
         return future.result()
     except Exception as exc:
         return ConvertResult(
-            job.name, "failed", job.output, message=f"{job.name}: the worker failed ({type(exc).__name__}: {exc})"
+            job.name,
+            ConvertStatus.FAILED,
+            job.output,
+            message=f"{job.name}: the worker failed ({type(exc).__name__}: {exc})",
         )
 
 
@@ -187,7 +193,7 @@ def convert(
     topic_map = topics if isinstance(topics, TopicMap) else load_topics(topics)
     params = params or ConvertParams()
     if workers < 1:
-        raise UsageError(f"--workers must be at least 1, not {workers}")
+        raise ParameterError("workers", f"must be at least 1, not {workers}")
     jobs = plan_jobs(
         src,
         dest,
@@ -213,7 +219,7 @@ def convert(
         todo = []
         for job in jobs:
             if not overwrite and is_up_to_date(job):
-                finish(ConvertResult(job.name, "skipped", job.output, message="up to date"))
+                finish(ConvertResult(job.name, ConvertStatus.SKIPPED, job.output, message="up to date"))
             else:
                 todo.append(job)
         if client is not None:

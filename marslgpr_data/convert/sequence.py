@@ -24,7 +24,7 @@ from ..h5.validate import sidecar, validate_file, write_checksum
 from ..topics import REQUIRED_ROLES
 from .align import align
 from .gpr import clean_gpr
-from .jobs import ConvertJob, ConvertResult, Progress, fingerprint, source_files
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, fingerprint, source_files
 from .poses import Poses, PoseStream, read_tum
 from .streams import ImuStream, OdomStream, WheelStream
 from .timeline import header_seconds
@@ -247,7 +247,7 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         "sequence": job.name,
         "toolkit_version": __version__,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "source_format": job.bag.format,
+        "source_format": str(job.bag.format),
         "sources": sources,
         "parameters": params.to_dict(),
         "topics": job.topics.to_dict(),
@@ -257,7 +257,12 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     }
     _write_atomically(job.name, job.output, arrays, attrs)
     return ConvertResult(
-        job.name, "converted", job.output, counts=counts, warnings=warnings, seconds=time.perf_counter() - start
+        job.name,
+        ConvertStatus.CONVERTED,
+        job.output,
+        counts=counts,
+        warnings=warnings,
+        seconds=time.perf_counter() - start,
     )
 
 

@@ -6,9 +6,7 @@ loose bag file (``<name>.bag``, split ``<name>_0.bag`` ``<name>_1.bag``, ``<name
 SRC is either one sequence or a directory of them.
 
 When a sequence is present in several formats it is converted once, from the first format of
-``FORMAT_PREFERENCE`` it has (or the one ``--format`` names). SQLite storage comes first because
-it indexes messages by topic, so the converter reads the GPR, IMU and wheel rows without
-touching the camera images that make up most of a bag; ROS1 and MCAP interleave them in chunks.
+``bags.formats.FORMAT_PREFERENCE`` it has (or the one ``fmt`` names).
 """
 
 from __future__ import annotations
@@ -17,12 +15,10 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..bags.formats import FILE_SUFFIXES, FORMAT_PREFERENCE, BagFormat
 from ..errors import UsageError
 from ..topics import TopicMap
 
-FORMAT_PREFERENCE = ("ros2-sqlite", "ros1", "ros2-mcap", "mcap")
-FILE_FORMATS = {".bag": "ros1", ".mcap": "mcap", ".db3": "ros2-sqlite"}
-"""Bag files by suffix (a .db3 inside a ROS2 bag directory belongs to that directory)."""
 FORMAT_DIRS = {*FORMAT_PREFERENCE, "ros2", "bags", "bag"}
 """Directory names that say how a sequence is stored, never which sequence it is."""
 _SPLIT = re.compile(r"^(?P<name>.+?)(?:_\d+)?$")
@@ -51,7 +47,7 @@ class SequenceSource:
         if fmt is not None:
             if fmt not in self.bags:
                 have = ", ".join(self.bags) or "none"
-                raise UsageError(f"sequence {self.name} has no {fmt} bag (it has {have}); drop --format or pick one")
+                raise UsageError(f"sequence {self.name} has no {fmt} bag (it has {have}); pick one of those")
             return self.bags[fmt]
         for candidate in FORMAT_PREFERENCE:
             if candidate in self.bags:
@@ -61,7 +57,8 @@ class SequenceSource:
 
 def _ros2_format(bag_dir: Path) -> str:
     text = (bag_dir / "metadata.yaml").read_text(encoding="utf-8", errors="replace")
-    return "ros2-mcap" if re.search(r"storage_identifier:\s*['\"]?mcap", text) else "ros2-sqlite"
+    mcap = re.search(r"storage_identifier:\s*['\"]?mcap", text)
+    return BagFormat.ROS2_MCAP if mcap else BagFormat.ROS2_SQLITE
 
 
 def _sequence_name(path: Path) -> str:
@@ -92,8 +89,8 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
             continue
         if entry.is_dir() and depth < _MAX_DEPTH:
             found.extend(_scan(entry, depth + 1))
-        elif entry.suffix in FILE_FORMATS:
-            found.append((_sequence_name(entry), FILE_FORMATS[entry.suffix], entry))
+        elif entry.suffix in FILE_SUFFIXES:
+            found.append((_sequence_name(entry), FILE_SUFFIXES[entry.suffix], entry))
     return found
 
 
@@ -141,7 +138,7 @@ def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicM
 
 
 def _file_format(path: Path) -> str:
-    fmt = FILE_FORMATS.get(path.suffix)
+    fmt = FILE_SUFFIXES.get(path.suffix)
     if fmt is None:
         raise UsageError(f"{path}: not a bag (.bag, .mcap, .db3 or a ROS2 bag directory)")
     return fmt
