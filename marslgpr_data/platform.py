@@ -9,7 +9,11 @@ wide. The defaults here are the physically right values; both stay parameters.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,26 @@ class Platform:
     gpr_stack: int = 3
     """Consecutive repeats the paper averages into one trace (5 Hz / 3 = 1.67 Hz)."""
     gpr_centre_frequency_mhz: float = 500.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> Platform:
+        """The platform ``to_dict`` (or a file's ``parameters.platform`` attribute) describes;
+        keys it lacks take the defaults, unknown keys are refused (``ConfigError`` naming them)."""
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown platform constants {', '.join(unknown)}; known: {', '.join(known)}")
+        try:
+            kwargs = {
+                k: tuple(v) if isinstance(getattr(HUSKY, k), tuple) else type(getattr(HUSKY, k))(v)
+                for k, v in values.items()
+            }
+        except (TypeError, ValueError):
+            raise ConfigError(f"platform constants of the wrong type in {dict(values)}") from None
+        return cls(**kwargs)
 
     @property
     def radians_per_tick(self) -> float:

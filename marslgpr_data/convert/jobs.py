@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
 
+from .. import __version__
+from ..h5.attributes import Provenance, Source
 from ..topics import TopicMap
 from .params import ConvertParams
 from .sources import BagSource
@@ -62,10 +64,22 @@ def source_files(job: ConvertJob) -> list[Path]:
     return files
 
 
-def fingerprint(files: list[Path]) -> list[dict[str, Any]]:
-    """Name, size and modification time of each source: cheap to compare on a re-run."""
-    out = []
-    for path in files:
-        stat = path.stat()
-        out.append({"path": str(path.resolve()), "size": stat.st_size, "mtime_ns": stat.st_mtime_ns})
-    return out
+def provenance(job: ConvertJob, digests: list[str | None] | None = None) -> Provenance:
+    """What a file converted by ``job`` records of its making, before the conversion's own
+    counts and warnings: sources (size, time, and ``digests`` when given), parameters, topics."""
+    files = source_files(job)
+    root = Provenance.root_of(files)
+    digests = digests or [None] * len(files)
+    return Provenance(
+        dataset=job.dataset,
+        split=job.split,
+        sequence=job.name,
+        toolkit_version=__version__,
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
+        source_format=str(job.bag.format),
+        source_root=str(root),
+        sources=tuple(Source.of(p, root, d) for p, d in zip(files, digests, strict=True)),
+        parameters=job.params.to_dict(),
+        topics=job.topics.to_dict(),
+        checksums=job.checksums,
+    )

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from typing import Any
 
+from ..errors import ConfigError, ParameterError
 from ..platform import HUSKY, Platform
 
 
@@ -23,11 +25,16 @@ class ConvertParams:
 
     def __post_init__(self) -> None:
         if not 1 <= self.stack <= 255:
-            raise ValueError(f"--stack must be between 1 and 255, not {self.stack}")
+            raise ParameterError("stack", f"must be between 1 and 255, not {self.stack}")
         if not self.gpr_bound_mv > 0:
-            raise ValueError(f"the GPR bound must be positive, not {self.gpr_bound_mv:g} mV")
-        if not (self.platform.wheel_radius > 0 and self.platform.wheel_separation > 0):
-            raise ValueError("wheel radius and separation must be positive")
+            raise ParameterError("gpr_bound_mv", f"must be positive, not {self.gpr_bound_mv:g}")
+        if not self.stack_gap_factor >= 1:
+            raise ParameterError("stack_gap_factor", f"must be at least 1, not {self.stack_gap_factor:g}")
+        if not self.max_reference_gap_s > 0:
+            raise ParameterError("max_reference_gap_s", f"must be positive, not {self.max_reference_gap_s:g}")
+        for name in ("wheel_radius", "wheel_separation"):
+            if not getattr(self.platform, name) > 0:
+                raise ParameterError(name, f"must be positive, not {getattr(self.platform, name):g}")
 
     @property
     def gpr_samples(self) -> int:
@@ -39,6 +46,19 @@ class ConvertParams:
         return 1.0 / self.platform.gpr_rate_hz
 
     def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["platform"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["platform"].items()}
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["platform"] = self.platform.to_dict()
         return out
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> ConvertParams:
+        """The parameters ``to_dict`` (or a file's ``parameters`` attribute) describes; unknown
+        keys are refused (``ConfigError`` naming them), missing ones take the defaults."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ConfigError(f"unknown conversion parameters {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        kwargs = dict(values)
+        if "platform" in kwargs:
+            kwargs["platform"] = Platform.from_dict(kwargs["platform"])
+        return cls(**kwargs)

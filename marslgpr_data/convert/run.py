@@ -7,7 +7,6 @@ never stops the others: its error is returned in its result and nothing of it is
 from __future__ import annotations
 
 import contextlib
-import json
 import multiprocessing
 import os
 import queue
@@ -27,7 +26,7 @@ from ..errors import DataError, MarsLGPRError, ParameterError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
-from .jobs import ConvertJob, ConvertResult, ConvertStatus, fingerprint, source_files
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance
 from .params import ConvertParams
 from .sources import find_sequences
 from .workers import die_with_parent
@@ -40,25 +39,28 @@ LOCK_NAME = ".marslgpr-convert.lock"
 """The lock file a conversion holds in its destination."""
 
 
-def is_up_to_date(job: ConvertJob) -> bool:
-    """The output exists, is valid, and was made from the same sources, parameters, format."""
+def stale_reasons(job: ConvertJob) -> list[str]:
+    """Why ``job.output`` must be converted (again); empty when it is up to date: it exists, is
+    valid, and was made from the same sources (a source only touched, with the same sha256, is
+    the same), parameters, topics, format and catalogue entry."""
     if not job.output.is_file():
-        return False
+        return ["no output yet"]
     try:
         with SequenceFile(job.output) as f:  # refuses another format version
-            attrs = f.attrs
-        recorded_sources = [{k: s[k] for k in ("path", "size", "mtime_ns")} for s in attrs["sources"]]
-        same_params = attrs["parameters"] == json.loads(json.dumps(job.params.to_dict()))
-        same_topics = attrs["topics"] == json.loads(json.dumps(job.topics.to_dict()))
-    except (DataError, KeyError, TypeError):
-        return False
-    same_sources = recorded_sources == fingerprint(source_files(job))
-    same_run = attrs.get("source_format") == job.bag.format and bool(attrs.get("checksums")) == job.checksums
-    same_catalogue = attrs.get("dataset") == job.dataset and (attrs.get("split") or None) == job.split
-    if not (same_sources and same_params and same_topics and same_run and same_catalogue):
-        return False
+            recorded = f.provenance
+        changed = recorded.differences(provenance(job), hash_touched=job.checksums)
+    except DataError as exc:
+        return [f"the output cannot be read ({exc})"]
+    except OSError as exc:
+        return [f"a source cannot be read ({exc.strerror or exc})"]
+    if changed:
+        return [f"{', '.join(changed)} changed since it was converted"]
     # The file was fully verified before its .sha256 was written: the same bytes are still valid.
-    return not check_sidecar(job.output)
+    return check_sidecar(job.output)
+
+
+def is_up_to_date(job: ConvertJob) -> bool:
+    return not stale_reasons(job)
 
 
 def plan_jobs(

@@ -7,24 +7,24 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from .. import __version__, interrupt
+from .. import interrupt
 from ..atomic import fsync_directory, partial_path, write_file
 from ..bags.reader import BagReader
 from ..checksums import sha256
 from ..errors import DataError, OutputError
+from ..h5.attributes import Provenance
 from ..h5.schema import sequence_image
 from ..h5.validate import sidecar, validate_file, write_checksum
 from ..topics import REQUIRED_ROLES
 from .align import align
-from .gpr import clean_gpr
-from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, fingerprint, source_files
+from .gpr import GPRResult, clean_gpr
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, provenance, source_files
+from .params import ConvertParams
 from .poses import Poses, PoseStream, read_tum
 from .streams import ImuStream, OdomStream, WheelStream
 from .timeline import header_seconds
@@ -166,96 +166,18 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     leaves a file that looks complete.
     """
     start = time.perf_counter()
-    params = job.params
-    files = source_files(job)
-    sources = fingerprint(files)
-    with _SourceHasher(files, job.checksums) as hasher:
+    before = provenance(job)  # sizes and times as they were when reading began
+    with _SourceHasher(source_files(job), job.checksums) as hasher:
         # Hashing overlaps with reading; without checksums only size and time are recorded.
         raw = _read_bag(job, progress)
-        warnings = list(raw.warnings)
-
-        stamps = raw.gpr_stamps
-        if stamps.size == 0:
-            raise DataError(f"{raw.source}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
-        gpr = clean_gpr(stamps, raw.gpr_payloads, params)
-        if gpr.stamps.size == 0:
-            raise DataError(f"{raw.source}: none of the {stamps.size} GPR messages holds a usable trace")
-        counts = dict(gpr.counts)
-        if gpr.counts["gpr_wrong_length_messages"]:
-            warnings.append(f"{gpr.counts['gpr_wrong_length_messages']} GPR messages of the wrong length dropped")
-
-        arrays: dict[str, np.ndarray] = {
-            "gpr/stamps": gpr.stamps,
-            "gpr/traces": gpr.traces,
-            "gpr/stack_count": gpr.stack_count,
-            "gpr/raw/stamps": gpr.raw_stamps,
-            "gpr/raw/reason": gpr.raw_reason,
-            "gpr/raw/stack": gpr.raw_stack,
-            "gpr/raw/message": gpr.raw_message,
-            "gpr/messages/stamps": gpr.message_stamps,
-            "gpr/messages/n_traces": gpr.message_n_traces,
-            "gpr/messages/status": gpr.message_status,
-        }
-        if params.keep_raw:
-            arrays["gpr/raw/traces"] = gpr.raw_traces
-        for stream in (raw.imu, raw.odom):
-            part, part_counts = stream.finish()
-            arrays.update(part)
-            counts.update(part_counts)
-        part, part_counts = raw.wheels.finish(params.platform)
-        arrays.update(part)
-        counts.update(part_counts)
-
-        poses = _reference(job, raw)
-        counts.update(poses.counts)
-        aligned = align(poses.stamps, poses.position, poses.orientation, gpr.stamps, params.max_reference_gap_s)
-        if not aligned["aligned/valid"].any():
-            raise DataError(
-                f"{job.pose_file or raw.source}: the reference poses "
-                f"({poses.stamps[0]:.1f} to {poses.stamps[-1]:.1f} s) "
-                f"do not overlap the GPR data ({gpr.stamps[0]:.1f} to {gpr.stamps[-1]:.1f} s); "
-                "is it the pose file of this sequence?"
-            )
-        arrays.update(aligned)
-        arrays["reference/stamps"] = poses.stamps
-        arrays["reference/position"] = poses.position
-        arrays["reference/orientation"] = poses.orientation
-        arrays["aligned/wheel_distance"] = _wheel_distance(arrays, gpr.stamps)
-        counts["aligned_masked"] = int((~aligned["aligned/valid"]).sum())
-        for key in (
-            "gpr_out_of_order",
-            "imu_out_of_order",
-            "wheel_out_of_order",
-            "odom_out_of_order",
-            "reference_out_of_order",
-        ):
-            if counts.get(key):
-                warnings.append(f"{counts[key]} {key.split('_out')[0]} stamps out of order (sorted)")
-        if counts.get("reference_conflicting_duplicates"):
-            warnings.append(
-                f"{counts['reference_conflicting_duplicates']} reference stamps repeated with a different pose "
-                "(the first pose of each stamp kept)"
-            )
-        if counts["aligned_masked"]:
-            warnings.append(f"{counts['aligned_masked']} GPR traces outside the reference poses (masked)")
-
-        for source, digest in zip(sources, hasher.result(), strict=True):
-            source["sha256"] = digest
-    attrs = {
-        "dataset": job.dataset,
-        "split": job.split or "",
-        "sequence": job.name,
-        "toolkit_version": __version__,
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "source_format": str(job.bag.format),
-        "sources": sources,
-        "parameters": params.to_dict(),
-        "topics": job.topics.to_dict(),
-        "checksums": job.checksums,
-        "counts": counts,
-        "warnings": warnings,
-    }
-    _write_atomically(job.name, job.output, arrays, attrs)
+        gpr = _clean_gpr(job, raw)
+        arrays, counts = _sensor_arrays(job.params, raw, gpr)
+        arrays.update(_aligned_arrays(job, raw, gpr, arrays, counts))
+        digests = hasher.result()
+    warnings = [*raw.warnings, *_warnings(counts)]
+    sources = tuple(replace(s, sha256=d) for s, d in zip(before.sources, digests, strict=True))
+    made = replace(before, sources=sources, counts=counts, warnings=tuple(warnings))
+    _write_atomically(job.name, job.output, arrays, made)
     return ConvertResult(
         job.name,
         ConvertStatus.CONVERTED,
@@ -264,6 +186,82 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         warnings=warnings,
         seconds=time.perf_counter() - start,
     )
+
+
+def _clean_gpr(job: ConvertJob, raw: RawStreams) -> GPRResult:
+    if raw.gpr_stamps.size == 0:
+        raise DataError(f"{raw.source}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
+    gpr = clean_gpr(raw.gpr_stamps, raw.gpr_payloads, job.params)
+    if gpr.stamps.size == 0:
+        raise DataError(f"{raw.source}: none of the {raw.gpr_stamps.size} GPR messages holds a usable trace")
+    return gpr
+
+
+def _sensor_arrays(
+    params: ConvertParams, raw: RawStreams, gpr: GPRResult
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """The GPR, IMU, odometry and wheel datasets, and what was counted making them."""
+    arrays: dict[str, np.ndarray] = {
+        "gpr/stamps": gpr.stamps,
+        "gpr/traces": gpr.traces,
+        "gpr/stack_count": gpr.stack_count,
+        "gpr/raw/stamps": gpr.raw_stamps,
+        "gpr/raw/reason": gpr.raw_reason,
+        "gpr/raw/stack": gpr.raw_stack,
+        "gpr/raw/message": gpr.raw_message,
+        "gpr/messages/stamps": gpr.message_stamps,
+        "gpr/messages/n_traces": gpr.message_n_traces,
+        "gpr/messages/status": gpr.message_status,
+    }
+    if params.keep_raw:
+        arrays["gpr/raw/traces"] = gpr.raw_traces
+    counts = dict(gpr.counts)
+    for part, part_counts in (raw.imu.finish(), raw.odom.finish(), raw.wheels.finish(params.platform)):
+        arrays.update(part)
+        counts.update(part_counts)
+    return arrays, counts
+
+
+def _aligned_arrays(
+    job: ConvertJob, raw: RawStreams, gpr: GPRResult, arrays: dict[str, np.ndarray], counts: dict[str, int]
+) -> dict[str, np.ndarray]:
+    """The reference poses, and the reference and the encoders at every GPR stamp."""
+    poses = _reference(job, raw)
+    counts.update(poses.counts)
+    aligned = align(poses.stamps, poses.position, poses.orientation, gpr.stamps, job.params.max_reference_gap_s)
+    if not aligned["aligned/valid"].any():
+        raise DataError(
+            f"{job.pose_file or raw.source}: the reference poses "
+            f"({poses.stamps[0]:.1f} to {poses.stamps[-1]:.1f} s) "
+            f"do not overlap the GPR data ({gpr.stamps[0]:.1f} to {gpr.stamps[-1]:.1f} s); "
+            "is it the pose file of this sequence?"
+        )
+    counts["aligned_masked"] = int((~aligned["aligned/valid"]).sum())
+    return {
+        **aligned,
+        "reference/stamps": poses.stamps,
+        "reference/position": poses.position,
+        "reference/orientation": poses.orientation,
+        "aligned/wheel_distance": _wheel_distance(arrays, gpr.stamps),
+    }
+
+
+def _warnings(counts: dict[str, int]) -> list[str]:
+    """What the counts say a user should know, in words."""
+    out = []
+    if counts.get("gpr_wrong_length_messages"):
+        out.append(f"{counts['gpr_wrong_length_messages']} GPR messages of the wrong length dropped")
+    for stream in ("gpr", "imu", "wheel", "odom", "reference"):
+        if counts.get(f"{stream}_out_of_order"):
+            out.append(f"{counts[f'{stream}_out_of_order']} {stream} stamps out of order (sorted)")
+    if counts.get("reference_conflicting_duplicates"):
+        out.append(
+            f"{counts['reference_conflicting_duplicates']} reference stamps repeated with a different pose "
+            "(the first pose of each stamp kept)"
+        )
+    if counts.get("aligned_masked"):
+        out.append(f"{counts['aligned_masked']} GPR traces outside the reference poses (masked)")
+    return out
 
 
 def _reference(job: ConvertJob, raw: RawStreams) -> Poses:
@@ -289,7 +287,7 @@ def _wheel_distance(arrays: dict[str, np.ndarray], stamps: np.ndarray) -> np.nda
     return out
 
 
-def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
+def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], made: Provenance) -> None:
     """Write, read back and check, rename into place, give the ``.sha256``; or leave nothing.
 
     The old ``.sha256`` goes first and the new one comes last: wherever a kill lands, a file
@@ -299,7 +297,7 @@ def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], at
     tmp = partial_path(output)
     renamed = False
     try:
-        image = sequence_image(arrays, attrs)
+        image = sequence_image(arrays, made)
         digest = hashlib.sha256(image).hexdigest()
         output.parent.mkdir(parents=True, exist_ok=True)
         write_file(tmp, image)

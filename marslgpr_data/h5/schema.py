@@ -1,10 +1,10 @@
 """Layout of the per-sequence HDF5 file. This module is the only code that knows it.
 
-Every dataset is declared once in ``SCHEMA`` with its dtype, trailing shape, units and meaning;
-``sequence_image`` refuses arrays that do not match, and ``docs/format.md`` documents the same
-table (a test keeps the two in step). Datasets are chunked, gzip-compressed (the filter every
-HDF5 reader has) with byte shuffling, and carry fletcher32 checksums, so a flipped byte is
-caught on read.
+Every dataset is declared once in ``SCHEMA`` with its dtype, trailing shape, units and meaning
+(the root attributes in ``attributes``); ``sequence_image`` refuses arrays that do not match,
+and ``docs/format.md`` documents the same table (a test keeps the two in step). Datasets are
+chunked, gzip-compressed (the filter every HDF5 reader has) with byte shuffling, and carry
+fletcher32 checksums, so a flipped byte is caught on read.
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ..errors import DataError
+from ..errors import DataError, ParameterError
+from ..platform import Platform
+from .attributes import GROUP_DESCRIPTIONS, Provenance
 
 FORMAT_VERSION = 1
 CHUNK_BYTES = 1 << 18
@@ -163,11 +165,36 @@ def _check(name: str, array: np.ndarray) -> np.ndarray:
     spec = SCHEMA[name]
     array = np.asarray(array)
     if array.ndim != 1 + len(spec.tail) or array.shape[1:] != spec.tail:
-        raise ValueError(f"{name}: shape {array.shape} does not match (N, {', '.join(map(str, spec.tail))})")
+        raise ParameterError(
+            "arrays", f"{name}: shape {array.shape} does not match (N, {', '.join(map(str, spec.tail))})"
+        )
     return array.astype(spec.dtype, copy=False)
 
 
-def sequence_image(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> bytes:
+def dataset_attributes(platform: Platform, wheel_units: str) -> dict[str, dict[str, Any]]:
+    """What a dataset says of itself beyond its units and description, in this file."""
+    trace = {
+        "samples_per_trace": platform.gpr_samples,
+        "sample_interval_ns": platform.gpr_sample_interval_ns,
+        "time_window_ns": platform.gpr_samples * platform.gpr_sample_interval_ns,
+        "centre_frequency_mhz": platform.gpr_centre_frequency_mhz,
+        "trigger_rate_hz": platform.gpr_rate_hz,
+        "axis_1": "sample: two-way travel time = index * sample_interval_ns",
+    }
+    ticks = wheel_units == "ticks"
+    return {
+        "gpr/traces": trace,
+        "gpr/raw/traces": trace,
+        "wheels/position": {
+            "units": "ticks" if ticks else "rad",
+            "ticks_per_metre" if ticks else "wheel_radius_m": (
+                platform.ticks_per_metre if ticks else platform.wheel_radius
+            ),
+        },
+    }
+
+
+def sequence_image(arrays: Mapping[str, np.ndarray], provenance: Provenance) -> bytes:
     """The bytes of one sequence file, built in memory.
 
     HDF5 is written through its in-memory driver and the image handed to plain Python I/O:
@@ -177,11 +204,13 @@ def sequence_image(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -
     missing = [n for n, s in SCHEMA.items() if n not in arrays and not s.optional]
     unknown = [n for n in arrays if n not in SCHEMA]
     if missing or unknown:
-        raise ValueError(f"arrays do not match the schema: missing {missing}, unknown {unknown}")
+        raise ParameterError("arrays", f"do not match the schema: missing {missing}, unknown {unknown}")
+    wheel_units = provenance.topics.get("roles", {}).get("wheels", {}).get("units", "radians")
+    extra = dataset_attributes(provenance.platform, wheel_units)
     with h5py.File(f"sequence-{id(arrays)}.h5", "w", driver="core", backing_store=False, libver="v110") as f:
-        for key, value in attrs.items():
-            f.attrs[key] = value if isinstance(value, str | int | float | bool | np.generic) else json.dumps(value)
         f.attrs["format_version"] = FORMAT_VERSION
+        for key, value in provenance.to_attrs().items():
+            f.attrs[key] = value if isinstance(value, str | int | float | bool | np.generic) else json.dumps(value)
         for name, spec in SCHEMA.items():
             if name not in arrays:
                 continue
@@ -200,6 +229,11 @@ def sequence_image(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -
             )
             dataset.attrs["units"] = spec.units
             dataset.attrs["description"] = spec.description
+            for key, value in extra.get(name, {}).items():
+                dataset.attrs[key] = value
+        for group, description in GROUP_DESCRIPTIONS.items():
+            if group in f:
+                f[group].attrs["description"] = description
         f.flush()
         return f.id.get_file_image()
 
@@ -223,11 +257,18 @@ class SequenceFile:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            raise DataError(f"{self.path}: a directory, not a sequence file; give one of the .h5 files in it")
         try:
             self._file = h5py.File(self.path, "r")
         except FileNotFoundError:
             raise DataError(f"{self.path}: no such file") from None
         except self.H5_ERRORS as exc:
+            if self.path.is_file() and not h5py.is_hdf5(self.path):
+                raise DataError(
+                    f"{self.path}: not an HDF5 file ({_what_it_is(self.path)}); give a .h5 file that "
+                    "`marslgpr-data convert` wrote"
+                ) from None
             raise DataError(
                 f"{self.path}: not a readable HDF5 file, or a corrupt one ({self._reason(exc)}); "
                 "convert the sequence again"
@@ -295,6 +336,19 @@ class SequenceFile:
         return {key: self._attribute(key) for key in keys}
 
     @property
+    def provenance(self) -> Provenance:
+        """How the file was made, typed; ``DataError`` if an attribute is not what the converter writes."""
+        return Provenance.from_attrs(self.attrs, self.path)
+
+    @property
+    def platform(self) -> Platform:
+        """The platform the file was converted with: what a consumer (the EKF) should use."""
+        try:
+            return self.provenance.platform
+        except DataError as exc:
+            raise DataError(f"{self.path}: {exc}") from None
+
+    @property
     def sequence(self) -> str:
         name = self._attribute("sequence")
         if name is None or name == "":
@@ -333,6 +387,28 @@ class SequenceFile:
 
     def datasets(self) -> list[str]:
         return [name for name in SCHEMA if self.has(name)]
+
+
+def _what_it_is(path: Path) -> str:
+    """A few words on what a file that is not HDF5 looks like, for the error."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(512)
+    except OSError as exc:
+        return f"unreadable: {exc.strerror or exc}"
+    if not head:
+        return "an empty file"
+    if head.startswith(b"#ROSBAG"):
+        return "a ROS1 bag: convert it with `marslgpr-data convert`"
+    if head.startswith(b"\x89MCAP"):
+        return "an MCAP file: convert it with `marslgpr-data convert`"
+    if head.startswith(b"SQLite format 3"):
+        return "an SQLite database (a ROS2 .db3 bag?): convert it with `marslgpr-data convert`"
+    try:
+        head.decode("utf-8")
+        return "a text file"
+    except UnicodeDecodeError:
+        return f"{path.stat().st_size} bytes of something else"
 
 
 def open_sequence(path: str | Path) -> SequenceFile:

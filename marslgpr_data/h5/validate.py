@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..atomic import write_atomically
 from ..checksums import sha256
 from ..errors import DataError
+from .attributes import Provenance
 from .schema import SCHEMA, SequenceFile
 
 STRICT_STAMPS = ("imu/stamps", "wheels/stamps", "odom/stamps", "reference/stamps")
@@ -42,26 +42,13 @@ def check_sidecar(path: Path) -> list[str]:
     return []
 
 
-def _check_sources(path: Path, sources: Any, deep: bool) -> list[str]:
+def _check_sources(path: Path, provenance: Provenance, deep: bool) -> list[str]:
+    """Each source against its record (see ``attributes.Source.change``); moved ones are skipped."""
     try:
-        recorded = [(Path(s["path"]), int(s["size"]), int(s["mtime_ns"]), s.get("sha256")) for s in sources]
-    except (KeyError, TypeError, ValueError, AttributeError):
-        return [f"{path}: its 'sources' attribute is corrupt; convert it again"]
-    problems = []
-    for src, size, mtime_ns, digest in recorded:
-        if not src.exists():
-            continue  # moved or not kept: nothing to compare against (reported by `info`)
-        try:
-            stat = src.stat()
-            changed = stat.st_size != size or stat.st_mtime_ns != mtime_ns
-            if deep and not changed and digest:  # converted with --no-checksums: nothing to compare
-                changed = sha256(src) != digest
-        except OSError as exc:
-            problems.append(f"{path}: source {src} cannot be read ({exc.strerror or exc}); check it")
-            continue
-        if changed:
-            problems.append(f"{path}: source {src} changed since conversion; convert it again")
-    return problems
+        changes = provenance.source_changes(deep)
+    except OSError as exc:
+        return [f"{path}: a source cannot be read ({exc.strerror or exc}); check it"]
+    return [f"{path}: source {src} changed since conversion ({how}); convert it again" for src, how in changes]
 
 
 def _increasing(stamps: np.ndarray, strict: bool) -> bool:
@@ -106,9 +93,9 @@ def validate_file(
     try:
         with SequenceFile(path) as f:
             problems += _check_datasets(f)
-            attrs = f.attrs  # decodes every attribute: a corrupt one is a problem too
+            made = f.provenance  # decodes every attribute: a corrupt one is a problem too
     except DataError as exc:
         return [*problems, str(exc)]
-    if check_sources and "sources" in attrs:
-        problems += _check_sources(path, attrs["sources"], deep)
+    if check_sources:
+        problems += _check_sources(path, made, deep)
     return problems
