@@ -17,7 +17,7 @@ from typing import Self
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 
-from ..errors import DataError, MarsLGPRError
+from ..errors import DataError, MarsLGPRError, ParameterError
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class BagReader:
 
     def __init__(self, paths: Sequence[Path]) -> None:
         if not paths:
-            raise ValueError("BagReader needs at least one path")
+            raise ParameterError("paths", "must name at least one bag file or directory")
         self.paths = [Path(p) for p in paths]
         self._reader: AnyReader | None = None
         self._by_topic: dict[str, list[Connection]] = {}

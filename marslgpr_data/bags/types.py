@@ -12,6 +12,8 @@ from functools import cache
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from ..errors import ParameterError
+
 GPR_TRACE_MSGTYPE = "husky_gpr/msg/GPRTrace"
 GPR_TRACE_DEFINITION = "std_msgs/Header header\nfloat32[] trace\n"
 
@@ -20,7 +22,7 @@ GPR_TRACE_DEFINITION = "std_msgs/Header header\nfloat32[] trace\n"
 def typestore(ros_version: int) -> Typestore:
     """The typestore for ROS1 (Noetic) or ROS2 (Humble) with ``husky_gpr`` registered."""
     if ros_version not in (1, 2):
-        raise ValueError(f"ros_version must be 1 or 2, not {ros_version!r}")
+        raise ParameterError("ros_version", f"must be 1 or 2, not {ros_version!r}")
     store = get_typestore(Stores.ROS1_NOETIC if ros_version == 1 else Stores.ROS2_HUMBLE)
     store.register(get_types_from_msg(GPR_TRACE_DEFINITION, GPR_TRACE_MSGTYPE))
     return store

@@ -19,6 +19,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.rosbag2.enums import CompressionMode
 
+from ..errors import ParameterError
 from .formats import BagFormat
 from .types import typestore
 
@@ -108,7 +109,7 @@ class BagWriter:
     def add_topic(self, topic: str, msgtype: str) -> None:
         """Declare a topic; its message definition is generated from the typestore."""
         if topic in self._connections:
-            raise ValueError(f"topic {topic} declared twice in {self.path}")
+            raise ParameterError("topic", f"{topic} is declared twice in {self.path}")
         self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
 
     def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:

@@ -20,7 +20,7 @@ from ..errors import DataError, OutputError
 from ..h5.attributes import Provenance
 from ..h5.schema import sequence_image
 from ..h5.validate import sidecar, validate_file, write_checksum
-from ..topics import REQUIRED_ROLES
+from ..topics import REQUIRED_ROLES, TopicMap
 from .align import align
 from .gpr import GPRResult, clean_gpr
 from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, provenance, source_files
@@ -66,30 +66,38 @@ def _check_counts(
     return lost
 
 
-def _read_bag(job: ConvertJob, progress: Progress | None) -> RawStreams:
-    topics = job.topics
+def _roles_by_topic(reader: BagReader, topics: TopicMap) -> dict[str, list[str]]:
+    """The roles each wanted topic of the bag serves; ``DataError`` for a required one it lacks."""
+    available = reader.topics
     wanted = {name: role for name, role in topics.roles.items() if name in REQUIRED_ROLES}
+    for name, role in wanted.items():
+        if role.topic not in available and not role.optional:
+            have = ", ".join(sorted(available)) or "none"
+            raise DataError(
+                f"{reader.name}: no topic {role.topic} for role '{name}'; the bag has {have}. "
+                "Pass a --topics file that maps the roles to this bag's topics"
+            )
+    by_topic: dict[str, list[str]] = {}
+    for name, role in wanted.items():
+        if role.topic in available:
+            by_topic.setdefault(role.topic, []).append(name)
+    if topics.reference_topic is not None:
+        if topics.reference_topic not in available:
+            raise DataError(
+                f"{reader.name}: no reference pose topic {topics.reference_topic}; "
+                f"the bag has {', '.join(sorted(available))}"
+            )
+        by_topic.setdefault(topics.reference_topic, []).append("reference")
+    return by_topic
+
+
+def _read_bag(job: ConvertJob, progress: Progress | None) -> RawStreams:
+    """One pass over the bag: every message of the wanted topics into its role's stream."""
+    topics = job.topics
     with BagReader(list(job.bag.paths)) as reader:
         available = reader.topics
-        for name, role in wanted.items():
-            if role.topic not in available and not role.optional:
-                have = ", ".join(sorted(available)) or "none"
-                raise DataError(
-                    f"{reader.name}: no topic {role.topic} for role '{name}'; the bag has {have}. "
-                    "Pass a --topics file that maps the roles to this bag's topics"
-                )
-        by_topic: dict[str, list[str]] = {}
-        for name, role in wanted.items():
-            if role.topic in available:
-                by_topic.setdefault(role.topic, []).append(name)
+        by_topic = _roles_by_topic(reader, topics)
         reference_topic = topics.reference_topic
-        if reference_topic is not None:
-            if reference_topic not in available:
-                raise DataError(
-                    f"{reader.name}: no reference pose topic {reference_topic}; "
-                    f"the bag has {', '.join(sorted(available))}"
-                )
-            by_topic.setdefault(reference_topic, []).append("reference")
         declared = {t: available[t].count for t in by_topic}
         total = sum(declared.values())
         gpr_stamps: list[float] = []

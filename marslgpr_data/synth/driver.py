@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 KIND_NORMAL, KIND_EMPTY, KIND_MULTI = 0, 1, 2
 
 
@@ -31,7 +33,7 @@ class DriverQuirks:
     def __post_init__(self) -> None:
         for name in ("empty_rate", "multi_rate", "glitch_rate"):
             if not 0.0 <= getattr(self, name) < 1.0:
-                raise ValueError(f"{name} must lie in [0, 1)")
+                raise ParameterError(name, f"must lie in [0, 1), not {getattr(self, name)}")
 
 
 @dataclass(frozen=True)

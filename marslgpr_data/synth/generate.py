@@ -27,7 +27,7 @@ import numpy as np
 from .. import __version__
 from ..bags import BagFormat
 from ..catalogue import FileEntry, Manifest, SequenceEntry, write_manifest
-from ..errors import OutputError, UsageError
+from ..errors import OutputError, ParameterError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
 from .sequence import SynthConfig, simulate
@@ -148,19 +148,21 @@ def _check_request(
 ) -> list[BagFormat]:
     """Refuse bad input, and a run that cannot fit, before anything is written."""
     if sequences < 1:
-        raise UsageError(f"--sequences must be at least 1, not {sequences}")
+        raise ParameterError("sequences", f"must be at least 1, not {sequences}")
     if test_sequences is not None and not 0 <= test_sequences <= sequences:
-        raise UsageError(f"--test-sequences must lie between 0 and --sequences ({sequences}), not {test_sequences}")
+        raise ParameterError("test_sequences", f"must lie between 0 and sequences ({sequences}), not {test_sequences}")
     if not config.duration_s > 0:
-        raise UsageError(f"--duration must be a positive number of seconds, not {config.duration_s:g}")
+        raise ParameterError("duration_s", f"must be a positive number of seconds, not {config.duration_s:g}")
     if not sites:
-        raise UsageError(f"give at least one site; choose from {', '.join(SITES)}")
+        raise ParameterError("sites", f"must name at least one site; choose from {', '.join(SITES)}")
     for name in sites:
         get_site(name)
     try:
         fmts = list(dict.fromkeys(BagFormat(f) for f in formats))
     except ValueError:
-        raise UsageError(f"unknown format in {list(formats)}; choose from {', '.join(BagFormat)}") from None
+        raise ParameterError(
+            "formats", f"holds an unknown format: {list(formats)}; choose from {', '.join(BagFormat)}"
+        ) from None
     _check_output_dir(out_dir)
     needed = estimate_bytes(sequences, config, fmts)
     probe = out_dir if out_dir.exists() else next(p for p in out_dir.absolute().parents if p.exists())
