@@ -10,8 +10,12 @@ from pathlib import Path
 _BLOCK = 1 << 22
 
 
-class HashCancelled(Exception):
-    """Hashing stopped because its ``stop`` event was set."""
+class Cancelled(Exception):
+    """Work stopped because it was asked to (a ``stop`` event set, a run interrupted), not because it failed.
+
+    The one such exception of the toolkit: hashing raises it here, and the downloader (fetching,
+    unpacking) raises the same class.
+    """
 
 
 def sha256_state(
@@ -19,7 +23,7 @@ def sha256_state(
 ) -> tuple[hashlib._Hash, int]:
     """A sha256 hasher fed with the whole file, and the file's size (to go on hashing appended bytes).
 
-    ``stop``, when set from another thread, ends the hashing within one block (``HashCancelled``);
+    ``stop``, when set from another thread, ends the hashing within one block (``Cancelled``);
     ``on_bytes`` is told the size of each block hashed (for a progress bar).
     """
     digest = hashlib.sha256()
@@ -27,7 +31,7 @@ def sha256_state(
     with Path(path).open("rb") as f:
         while chunk := f.read(_BLOCK):  # 4 MiB blocks: hashlib releases the GIL on large blocks
             if stop is not None and stop.is_set():
-                raise HashCancelled(str(path))
+                raise Cancelled(str(path))
             digest.update(chunk)
             size += len(chunk)
             if on_bytes is not None:

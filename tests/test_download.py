@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -16,7 +17,7 @@ from marslgpr_data.catalogue import build_manifest, load_manifest, write_manifes
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
 from marslgpr_data.download import RetryPolicy, download
-from marslgpr_data.errors import BusyError, ConfigError, DataError, UsageError
+from marslgpr_data.errors import BusyError, ConfigError, DataError, OutputError, ParameterError
 from marslgpr_data.synth import SynthConfig, synthesize
 
 from .httpserver import FileServer
@@ -197,7 +198,7 @@ def test_not_enough_free_space_is_refused_before_anything_is_fetched(server: Fil
     manifest["sequences"][0]["files"][0]["size"] = 10**18
     path = tmp_path / "huge.json"
     path.write_text(json.dumps(manifest))
-    with pytest.raises(UsageError, match="GB free"):
+    with pytest.raises(OutputError, match="GB free"):  # the system's shortage: exit 1, not 2
         download(path, tmp_path / "dest")
     assert not [r for r in server.log if r.path != "manifest.json"]
 
@@ -320,7 +321,23 @@ def test_shipped_manifests_say_what_is_not_published(tmp_path: Path, capsys: pyt
     assert [s.name for s in cmu.select(split="train")] == ["A.0", "A.2", "A.4", "A.5", "A.6", "A.8", "A.10"]
     assert main(["download", "--dataset", "marslgpr", "--dest", str(tmp_path), "--split", "test"]) == 1
     err = capsys.readouterr().err
-    assert err.count("error:") == 4 and "published yet" in err and not err.startswith("\n")
+    assert err.count("error:") == 4 and not err.startswith("\n")
+    assert "its files are not listed in the marslgpr manifest" in err
+
+
+def test_the_unpublished_message_says_the_data_is_not_listed_here(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """CMU-GPR is published by its authors: the message says this manifest does not list it,
+    what to give instead, and is the one docs/download.md quotes."""
+    assert main(["download", "--dataset", "cmu-gpr", "--dest", str(tmp_path), "--sequences", "A.1"]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("error: A.1: its files are not listed in the cmu-gpr manifest")
+    assert "published yet" not in line and "--mirror URL" in line and "manifest file" in line
+    docs = " ".join((Path(__file__).parents[1] / "docs" / "download.md").read_text().split())
+    quoted = re.search(r"`error: SEQUENCE: (.*?)`", docs)
+    assert quoted is not None
+    assert quoted.group(1).replace("DATASET", "cmu-gpr") in line
 
 
 def test_a_416_answer_restarts_the_file_cleanly(server: FileServer, tmp_path: Path) -> None:
@@ -421,3 +438,112 @@ def test_a_mirror_url_without_a_scheme_is_a_clear_failure(server: FileServer, tm
 def test_manifest_build_keeps_the_recorded_mirrors(server: FileServer) -> None:
     rebuilt = build_manifest(server.root, None)
     assert rebuilt.mirrors == (server.url,)
+
+
+def test_statuses_are_enums_that_print_as_before(server: FileServer, tmp_path: Path) -> None:
+    from marslgpr_data.download.run import DiskState, FileStatus, check_on_disk, plan
+
+    dest = tmp_path / "dest"
+    the_plan = plan(None, dest, mirror=server.url)
+    assert {check_on_disk(t, None) for t in the_plan.tasks} == {DiskState.MISSING}
+    summary = download(None, dest, mirror=server.url, policy=FAST)
+    assert {o.status for o in summary.outcomes} == {FileStatus.DOWNLOADED}
+    assert all(type(o.status) is FileStatus and f"{o.status}" == "downloaded" for o in summary.outcomes)
+    assert summary.count(FileStatus.DOWNLOADED) == summary.count("downloaded") == 3
+    assert {check_on_disk(t, None) for t in the_plan.tasks} == {DiskState.OK} and str(DiskState.OK) == "ok"
+
+
+def test_one_cancelled_exception_for_hashing_and_fetching(tmp_path: Path) -> None:
+    import threading
+
+    from marslgpr_data import checksums
+    from marslgpr_data.download import archives, fetch
+    from marslgpr_data.download.fetch import Transfers
+
+    assert fetch.Cancelled is checksums.Cancelled and archives.Cancelled is checksums.Cancelled
+    assert not hasattr(checksums, "HashCancelled")
+    (tmp_path / "f").write_bytes(b"x" * 10)
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(checksums.Cancelled):
+        sha256(tmp_path / "f", stop)
+    transfers = Transfers()
+    transfers.cancel()
+    with pytest.raises(checksums.Cancelled):
+        transfers.check()
+
+
+def test_library_errors_name_parameters_not_flags(server: FileServer, tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    cases = [
+        ({"jobs": 0}, "jobs", "jobs must be at least 1, not 0"),
+        ({"split": "val"}, "split", "split must be train or test, not 'val'"),
+        ({"dest": blocker}, "dest", "dest must be a directory"),
+    ]
+    for kwargs, parameter, message in cases:
+        args = {"dest": tmp_path / "dest", **kwargs}
+        with pytest.raises(ParameterError, match=re.escape(message)) as caught:
+            download(None, args.pop("dest"), mirror=server.url, **args)
+        assert caught.value.parameter == parameter and "--" not in str(caught.value)
+
+
+def test_quiet_download_prints_nothing_and_progress_shows_without_it(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dest = tmp_path / "dest"
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert out == "" and err == ""
+    _all_verified(server, dest)
+    assert main(["download", "--mirror", server.url, "--dest", str(dest / "again")]) == 0
+    out, err = capsys.readouterr()
+    assert "all files" in err and "3 files: downloaded 3 (0 resumed)" in out
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--verify-only", "-q"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--verify-only"]) == 0
+    out, err = capsys.readouterr()
+    assert "verifying" in err and "3 files: 3 ok" in out
+
+
+def test_verbose_says_why_each_file_was_skipped_or_where_it_resumed(
+    server: FileServer, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dest, bag = tmp_path / "dest", _bag(server)
+    server.faults.drop_after[bag] = 1_000_000
+    download(None, dest, mirror=server.url, policy=RetryPolicy(attempts=1, backoff_s=0.0))
+    have = (dest / f"{bag}.part").stat().st_size
+    capsys.readouterr()
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "--verbose"]) == 0
+    err = capsys.readouterr().err
+    size = (server.root / bag).stat().st_size
+    assert f"resumed {bag}: from byte {have} of {size}" in err
+    assert main(["download", "--mirror", server.url, "--dest", str(dest), "-v"]) == 0
+    err = capsys.readouterr().err
+    for entry in load_manifest(server.root / "manifest.json").sequences[0].files:
+        assert f"skipped {entry.path}: present and verified" in err
+    assert main(["download", "--mirror", server.url, "--dest", str(dest)]) == 0
+    assert "present and verified" not in capsys.readouterr().err  # only the summary on stdout says so
+
+
+def test_manifest_build_shows_progress_and_counts_in_good_grammar(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    site = tmp_path / "site"
+    (site / "seq").mkdir(parents=True)
+    (site / "seq" / "a.bin").write_bytes(os.urandom(5000))
+    assert main(["manifest", "build", str(site), "--base-url", "http://127.0.0.1:9"]) == 0
+    out, err = capsys.readouterr()
+    assert "hashing" in err
+    assert "1 sequence, 1 file," in out
+    assert main(["manifest", "build", str(site), "--quiet"]) == 0
+    assert capsys.readouterr() == ("", "")
+    assert main(["download", "--dataset", str(site / "manifest.json"), "--dest", str(tmp_path / "d"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "1 file," in out and "1 files" not in out
+
+
+def test_plural() -> None:
+    from marslgpr_data.cli.download import plural
+
+    assert [plural(n, "file") for n in (0, 1, 2)] == ["0 files", "1 file", "2 files"]

@@ -338,3 +338,130 @@ def test_a_tar_bomb_is_refused(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="bomb"):
         extract_archive(archive, dest)
     assert not list(dest.iterdir())
+
+
+# F. What dead runs leave behind
+
+
+def _dead_pid() -> int:
+    """The pid of a process that has exited (and been reaped)."""
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def test_the_temporary_files_of_dead_runs_are_swept_and_those_of_live_ones_kept(tmp_path: Path) -> None:
+    site = _publish(tmp_path / "site", {"seq/deep/a.bin": os.urandom(200_000), "seq/b.bin": os.urandom(1000)})
+    dest, dead = tmp_path / "dest", _dead_pid()
+    state = dest / ".marslgpr-download"
+    (dest / "seq" / "deep").mkdir(parents=True)
+    state.mkdir()
+    orphans = [
+        dest / "seq" / "deep" / f".a.bin.part.json.{dead}.partial",  # beside a .part, in a subdirectory
+        dest / "seq" / f".b.bin.part.json.{dead}.partial",
+        state / f".verified.json.{dead}.partial",
+    ]
+    # This process's own temporary names would be overwritten by its writes: other names, its pid.
+    alive = [dest / "seq" / "deep" / f".c.bin.part.json.{os.getpid()}.partial", state / f".x.{os.getpid()}.partial"]
+    for path in orphans + alive:
+        path.write_text("{")
+    with FileServer(site) as srv:
+        assert not download(None, dest, mirror=srv.url, policy=FAST).failed
+    assert [p for p in orphans if p.exists()] == []
+    assert all(p.exists() for p in alive)
+    _all_verified(site, dest)
+
+
+# G. Exit codes: 2 for a wrong command line, 1 for failed data or system, 130 for Ctrl-C
+
+
+def _hold_lock(dest: Path) -> subprocess.Popen[str]:
+    """Another process holding ``dest``'s download lock until its stdin closes."""
+    code = (
+        "import fcntl, os, sys\n"
+        f"os.makedirs({str(dest / '.marslgpr-download')!r}, exist_ok=True)\n"
+        f"f = open({str(dest / '.marslgpr-download' / 'lock')!r}, 'a+')\n"
+        "fcntl.flock(f, fcntl.LOCK_EX)\n"
+        "f.write(str(os.getpid())); f.flush()\n"
+        "print('locked', flush=True)\n"
+        "sys.stdin.read()\n"
+    )
+    holder = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (["--jobs", "many"], 2, "'--jobs'"),
+        (["--split", "val"], 2, "'--split'"),
+        (["--no-such-option"], 2, "--no-such-option"),
+        (["--jobs", "0"], 2, "jobs must be at least 1"),
+        (["--sequences", "nope"], 2, "'nope'"),
+        (["--dataset", "no-such-dataset"], 2, "shipped dataset"),
+        (["--dataset", "no/such/manifest.json"], 2, "no/such/manifest.json"),
+        (["--verify-only", "--dest", "DEST/nowhere"], 2, "nowhere"),
+        (["--mirror", "URL/not-a-mirror"], 2, "HTTP 404"),
+        (["--mirror", "http://127.0.0.1:9"], 1, "cannot reach the mirror"),
+        (["--dataset", "BIG"], 1, "GB free"),
+    ],
+    ids=[
+        "bad-value",
+        "bad-choice",
+        "unknown-option",
+        "jobs-0",
+        "unknown-sequence",
+        "unknown-dataset",
+        "missing-manifest",
+        "verify-missing-dest",
+        "not-a-mirror",
+        "mirror-unreachable",
+        "no-space",
+    ],
+)
+def test_exit_codes_of_download(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], code: int, message: str
+) -> None:
+    site = _publish(tmp_path / "site", {"seq/a.bin": b"a"})
+    dest, big = tmp_path / "dest", tmp_path / "big.json"
+    with FileServer(site) as srv:
+        huge = json.loads((site / "manifest.json").read_text())
+        huge["mirrors"] = [srv.url]
+        huge["sequences"][0]["files"][0]["size"] = 10**18
+        big.write_text(json.dumps(huge))
+        swap = {"URL": srv.url, "DEST": str(dest), "BIG": str(big)}
+        args = [next((a.replace(k, v, 1) for k, v in swap.items() if a.startswith(k)), a) for a in args]
+        source = [] if "--mirror" in args or "--dataset" in args else ["--mirror", srv.url]
+        where = [] if "--dest" in args else ["--dest", str(dest)]
+        assert main(["download", *source, *where, *args]) == code
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and message in err, err
+
+
+def test_a_lock_held_by_another_process_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    site = _publish(tmp_path / "site", {"seq/a.bin": b"a"})
+    dest = tmp_path / "dest"
+    holder = _hold_lock(dest)
+    try:
+        with FileServer(site) as srv:
+            assert main(["download", "--mirror", srv.url, "--dest", str(dest)]) == 1
+    finally:
+        holder.communicate("")
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"error: {dest}: another marslgpr-data download (pid {holder.pid}) is writing here; "
+        "wait for it to finish or pick another destination"
+    )
+    assert not (dest / "seq" / "a.bin").exists()
+
+
+def test_a_corrupt_file_found_by_verify_only_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    site = _publish(tmp_path / "site", {"seq/a.bin": b"abc", "seq/b.bin": b"def"})
+    dest = tmp_path / "dest"
+    with FileServer(site) as srv:
+        assert main(["download", "--mirror", srv.url, "--dest", str(dest), "-q"]) == 0
+        (dest / "seq" / "a.bin").write_bytes(b"abd")
+        assert main(["download", "--mirror", srv.url, "--dest", str(dest), "--verify-only", "-q"]) == 1
+    out, err = capsys.readouterr()
+    assert out == "corrupt: seq/a.bin: size or sha256 differs from the manifest\n" and err == ""

@@ -9,8 +9,12 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from ..catalogue import SPLITS
 from ..errors import OutputError
-from ._common import app, human_bytes, progress_bytes, stderr, stop
+from ._common import add_task, app, detail, human_bytes, progress_bytes, say, stderr, stop, task_advancer, warn
+
+stdout = Console()
+"""Listings and the problems they find; summaries go through ``say`` (silenced by --quiet)."""
 
 
 @app.command()
@@ -24,7 +28,7 @@ from ._common import app, human_bytes, progress_bytes, stderr, stop
 )
 @click.option("--dest", required=True, type=click.Path(path_type=Path), help="Directory to download into.")
 @click.option("--sequences", "names", multiple=True, help="Only these sequences (repeat or separate by commas).")
-@click.option("--split", type=click.Choice(["train", "test"]), help="Only the sequences of this split.")
+@click.option("--split", type=click.Choice(SPLITS), help="Only the sequences of this split.")
 @click.option("--jobs", default=4, show_default=True, help="Files fetched in parallel.")
 @click.option("--dry-run", is_flag=True, help="Show what would be fetched and the total; fetch nothing.")
 @click.option("--verify-only", is_flag=True, help="Re-check size and sha256 of what is on disk; fetch nothing.")
@@ -43,42 +47,78 @@ def download(
     Each file streams into NAME.part and resumes where it stopped (HTTP Range, checked against
     the server's ETag or Last-Modified); its size and sha256 are verified before it is renamed
     into place. Files already present and verified are skipped; connection errors and 5xx are
-    retried with backoff, then the next mirror is tried. Exits 1 if any file failed. Ctrl-C
-    stops at once, keeping each unfinished NAME.part for the next run to resume (exit 130).
+    retried with backoff, then the next mirror is tried. Ctrl-C stops at once, keeping each
+    unfinished NAME.part for the next run to resume. Exit codes: 0 done, 1 a file failed (or
+    another download holds --dest), 2 a wrong command line, 130 interrupted.
     """
-    from ..download import download as run_download
-    from ..download import plan, verify
+    sequences = [n.strip() for item in names for n in item.split(",") if n.strip()] or None
+    select: dict[str, Any] = {"mirror": mirror, "sequences": sequences, "split": split}
+    if verify_only:
+        _verify_only(dataset, dest, select)
+    elif dry_run:
+        _dry_run(dataset, dest, select)
+    else:
+        _download(dataset, dest, jobs, select)
+
+
+def plural(n: int, word: str) -> str:
+    """``1 file``, ``2 files``: a count and its noun."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _problem(outcome: Any) -> None:
+    stdout.print(f"{outcome.status}: {outcome.path}: {outcome.message}", markup=False)
+
+
+def _verify_only(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
+    from ..download import verify
+    from ..download.run import FileStatus
+
+    progress = progress_bytes()
+    bar: list[Any] = []
+
+    def on_start(total: int) -> None:
+        bar.append(add_task(progress, "verifying", total))
+
+    try:
+        summary = verify(dataset, dest, on_start=on_start, on_bytes=lambda n: progress.advance(bar[0], n), **select)
+    finally:
+        stop(progress)
+    for o in summary.outcomes:
+        if o.status is FileStatus.OK:
+            detail(f"ok: {o.path}")
+        else:
+            _problem(o)
+    ok = summary.count(FileStatus.OK)
+    say(f"{plural(len(summary.outcomes), 'file')}: {ok} ok, {len(summary.failed)} missing, corrupt or unpublished")
+    if summary.failed:
+        raise click.exceptions.Exit(1)
+
+
+def _dry_run(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
+    from ..download import plan
     from ..download.run import VerifiedRecord, check_on_disk
 
-    sequences = [n.strip() for item in names for n in item.split(",") if n.strip()] or None
-    console = Console()
-    if dry_run or verify_only:
-        if verify_only:
-            summary = verify(dataset, dest, mirror=mirror, sequences=sequences, split=split)
-            outcomes = summary.outcomes
-        else:
-            the_plan = plan(dataset, dest, mirror=mirror, sequences=sequences, split=split)
-            record = VerifiedRecord(dest)
-            table = Table(title=f"{the_plan.manifest.dataset} -> {dest}")
-            for column in ("file", "size", "on disk"):
-                table.add_column(column)
-            for task in the_plan.tasks:
-                table.add_row(
-                    task.entry.path, human_bytes(task.entry.size or 0), check_on_disk(task, record, verify=False)
-                )
-            console.print(table)
-            outcomes = the_plan.unpublished
-            console.print(f"{len(the_plan.tasks)} files, {human_bytes(the_plan.total_bytes)} in all")
-        for o in outcomes:
-            if o.status != "ok":
-                console.print(f"{o.status}: {o.path}: {o.message}", markup=False)
-        if verify_only:
-            console.print(
-                f"{sum(o.status == 'ok' for o in outcomes)} ok, {len([o for o in outcomes if o.status != 'ok'])} not"
-            )
-        if any(o.status in ("missing", "corrupt", "unpublished") for o in outcomes):
-            raise click.exceptions.Exit(1)
-        return
+    the_plan = plan(dataset, dest, **select)
+    record = VerifiedRecord(dest)
+    table = Table(title=f"{the_plan.manifest.dataset} -> {dest}")
+    for column in ("file", "size", "on disk"):
+        table.add_column(column)
+    for task in the_plan.tasks:
+        state = check_on_disk(task, record, verify=False)
+        table.add_row(task.entry.path, human_bytes(task.entry.size or 0), str(state))
+    stdout.print(table)
+    say(f"{plural(len(the_plan.tasks), 'file')}, {human_bytes(the_plan.total_bytes)} in all")
+    for o in the_plan.unpublished:
+        _problem(o)
+    if the_plan.unpublished:
+        raise click.exceptions.Exit(1)
+
+
+def _download(dataset: str | None, dest: Path, jobs: int, select: dict[str, Any]) -> None:
+    from ..download import download as run_download
+    from ..download.run import FileStatus
+
     progress = progress_bytes()
     overall: list[Any] = []
     files: dict[str, Any] = {}
@@ -100,25 +140,19 @@ def download(
         bar = files.pop(outcome.path, None)
         if bar is not None:
             progress.remove_task(bar[0])
+        if outcome.status in (FileStatus.DOWNLOADED, FileStatus.RESUMED, FileStatus.SKIPPED):
+            detail(f"{outcome.status} {outcome.path}" + (f": {outcome.message}" if outcome.message else ""))
 
     try:
         summary = run_download(
-            dataset,
-            dest,
-            mirror=mirror,
-            sequences=sequences,
-            split=split,
-            jobs=jobs,
-            on_start=on_start,
-            on_bytes=on_bytes,
-            on_outcome=on_outcome,
+            dataset, dest, jobs=jobs, on_start=on_start, on_bytes=on_bytes, on_outcome=on_outcome, **select
         )
     finally:
         stop(progress)
-    got = summary.count("downloaded", "resumed")
-    console.print(
-        f"downloaded {got} ({summary.count('resumed')} resumed), skipped {summary.count('skipped')} "
-        f"(present and verified), failed {len(summary.failed)}"
+    got = summary.count(FileStatus.DOWNLOADED, FileStatus.RESUMED)
+    say(
+        f"{plural(len(summary.outcomes), 'file')}: downloaded {got} ({summary.count(FileStatus.RESUMED)} resumed), "
+        f"skipped {summary.count(FileStatus.SKIPPED)} (present and verified), failed {len(summary.failed)}"
     )
     for o in summary.failed:
         stderr.print(f"error: {o.path}: {o.message}", markup=False, highlight=False, soft_wrap=True)
@@ -132,7 +166,7 @@ def manifest() -> None:
 
 
 @manifest.command("build")
-@click.argument("directory", type=click.Path(path_type=Path))
+@click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--base-url", help="URL the directory will be served from (recorded as the mirror).")
 @click.option("--dataset", "dataset_name", help="Dataset name (default: an existing manifest's, or the directory's).")
 def manifest_build(directory: Path, base_url: str | None, dataset_name: str | None) -> None:
@@ -144,18 +178,22 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     outside DIRECTORY is refused. Serve DIRECTORY over HTTP and users can fetch it with
     `marslgpr-data download --mirror URL --dest DIR`.
     """
-    from ..catalogue import build_manifest, write_manifest
+    from ..catalogue import build_manifest, published_bytes, write_manifest
 
-    def warn(message: str) -> None:
-        stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
-
-    built = build_manifest(directory, base_url, dataset_name, on_warning=warn)
+    progress = progress_bytes()
+    try:
+        total = published_bytes(directory)
+        built = build_manifest(
+            directory, base_url, dataset_name, on_warning=warn, on_bytes=task_advancer(progress, "hashing", total)
+        )
+    finally:
+        stop(progress)
     try:
         write_manifest(built, directory / "manifest.json")
     except OSError as exc:
         raise OutputError(f"{directory / 'manifest.json'}: cannot write ({exc.strerror or exc})") from None
     files = [f for s in built.sequences for f in s.files]
-    click.echo(
-        f"wrote {directory / 'manifest.json'}: {len(built.sequences)} sequences, {len(files)} files, "
-        f"{human_bytes(sum(f.size or 0 for f in files))}"
+    say(
+        f"wrote {directory / 'manifest.json'}: {plural(len(built.sequences), 'sequence')}, "
+        f"{plural(len(files), 'file')}, {human_bytes(sum(f.size or 0 for f in files))}"
     )

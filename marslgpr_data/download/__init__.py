@@ -4,6 +4,6 @@ The manifests themselves (reading, writing, building one for a mirror) are ``mar
 """
 
 from .fetch import RetryPolicy
-from .run import Plan, Summary, download, plan, verify
+from .run import DiskState, FileOutcome, FileStatus, Plan, Summary, download, plan, verify
 
-__all__ = ["Plan", "RetryPolicy", "Summary", "download", "plan", "verify"]
+__all__ = ["DiskState", "FileOutcome", "FileStatus", "Plan", "RetryPolicy", "Summary", "download", "plan", "verify"]

@@ -29,8 +29,9 @@ from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
 from ..catalogue.manifest import ARCHIVE_SUFFIXES, safe_relative
+from ..checksums import Cancelled
 from ..errors import ConfigError, DataError, OutputError
-from .fetch import CHUNK, Cancelled
+from .fetch import CHUNK
 
 MAX_RATIO = 200
 """An archive may unpack to at most this many times its own size (a bomb guard)."""

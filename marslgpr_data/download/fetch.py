@@ -24,7 +24,7 @@ import requests
 
 from ..atomic import write_atomically
 from ..catalogue.manifest import FileEntry
-from ..checksums import HashCancelled, sha256_state
+from ..checksums import Cancelled, sha256_state
 from ..errors import DataError, OutputError
 
 CHUNK = 1 << 16
@@ -40,10 +40,6 @@ class RetryableError(Exception):
 
 class NotFoundError(Exception):
     """404 (or another 4xx): this mirror does not have the file."""
-
-
-class Cancelled(Exception):
-    """The run was interrupted: this file stopped where it was, its ``.part`` kept to resume."""
 
 
 class Transfers:
@@ -144,6 +140,11 @@ def part_path(target: Path) -> Path:
     return target.with_name(target.name + ".part")
 
 
+def meta_path(target: Path) -> Path:
+    """Where the validator of a file's ``.part`` is kept."""
+    return target.with_name(target.name + ".part.json")
+
+
 def fetch_once(
     session: requests.Session,
     url: str,
@@ -152,70 +153,97 @@ def fetch_once(
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
     transfers: Transfers | None = None,
-) -> str:
-    """One attempt at ``url``; returns 'resumed' or 'fresh'. Raises on failure, ``Cancelled``
-    once ``transfers`` is cancelled.
+) -> int:
+    """One attempt at ``url``; returns the byte the file was resumed at (0: fetched from its
+    start). Raises on failure, ``Cancelled`` once ``transfers`` is cancelled.
 
     ``on_bytes`` is called with the bytes of this file on disk so far (it may go back to 0
     when a download restarts).
     """
     transfers = transfers or Transfers()
-    part = part_path(target)
-    meta = target.with_name(target.name + ".part.json")
+    part, meta = part_path(target), meta_path(target)
     saved = _load_meta(meta, part)  # without a validator a partial file cannot be trusted
-    have = part.stat().st_size if saved is not None else 0
+    offset = part.stat().st_size if saved is not None else 0
+    if saved is None or not 0 < offset < (entry.size or 0):
+        saved, offset = None, 0
+    response = _request(session, url, policy, transfers, saved, offset)
+    if saved is not None and _is_no_prefix(response, saved, offset, entry.size):
+        response.close()  # a second request asks for no range, so this happens once at most
+        _start_over(part, meta)
+        saved, offset = None, 0
+        response = _request(session, url, policy, transfers, None, 0)
+    with response, transfers.track(response):
+        _check(response, url)
+        resumed = saved is not None and response.status_code == 206
+        if not resumed and response.status_code != 200:
+            raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
+        if resumed:
+            digest, written = sha256_state(part, transfers.cancelled)  # the bytes there, to append to
+        else:
+            digest, written = _begin_fresh(response, url, entry, meta)
+        mode = "ab" if resumed else "wb"
+        written = _stream(response, url, part, mode, digest, written, entry.size, on_bytes, transfers)
+    on_bytes(written)
+    transfers.check()  # a cut connection may end the body early: that is no failure to retry
+    _put_in_place(url, entry, target, written, digest)
+    return offset if resumed else 0
+
+
+def _request(
+    session: requests.Session,
+    url: str,
+    policy: RetryPolicy,
+    transfers: Transfers,
+    saved: dict | None,
+    offset: int,
+) -> requests.Response:
+    """GET ``url``, for the bytes from ``offset`` on if ``saved`` holds the validator of those before."""
     # Identity encoding: ranges and sizes then count the file's own bytes.
     headers = {"Accept-Encoding": "identity"}
-    if saved is not None and 0 < have < (entry.size or 0):
-        headers["Range"] = f"bytes={have}-"
+    if saved is not None:
+        headers["Range"] = f"bytes={offset}-"
         headers["If-Range"] = saved.get("etag") or saved.get("last_modified")
     try:
-        response = session.get(url, headers=headers, stream=True, timeout=policy.timeout_s)
+        return session.get(url, headers=headers, stream=True, timeout=policy.timeout_s)
     except (requests.ConnectionError, requests.Timeout) as exc:
         transfers.check()
         kind = "Timeout" if isinstance(exc, requests.Timeout) else "ConnectionError"
         raise RetryableError(f"{url}: {kind} ({str(exc).rsplit(':', 1)[-1].strip(' )')[:80]})") from None
     except requests.RequestException as exc:  # a malformed URL, a redirect loop: another try won't help
         raise NotFoundError(f"{url}: {type(exc).__name__} ({str(exc)[:80]})") from None
-    with response, transfers.track(response):
-        if response.status_code == 416 and "Range" in headers:  # the part is no prefix of this file
-            response.close()
-            _start_over(part, meta)
-            return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
-        _check(response, url)
-        resumed = False
-        if response.status_code == 206 and saved is not None:
-            match = _CONTENT_RANGE.fullmatch(response.headers.get("Content-Range", ""))
-            total = entry.size
-            resumed = bool(
-                match
-                and int(match.group(1)) == have
-                and match.group(3) != "*"
-                and int(match.group(3)) == total
-                and _same_validator(saved, response)
-                and saved.get("size") == total
-            )
-            if not resumed:  # the server answered a range of something else: start over cleanly
-                response.close()
-                _start_over(part, meta)
-                return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
-        elif response.status_code != 200:
-            raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
-        if resumed:
-            try:
-                digest, written = sha256_state(part, transfers.cancelled)
-            except HashCancelled:
-                raise Cancelled from None
-            mode = "ab"
-        else:
-            digest, written, mode = hashlib.sha256(), 0, "wb"
-            try:
-                _save_meta(meta, {**_validator(response), "size": entry.size, "url": url})
-            except OSError as exc:
-                raise OutputError(f"{meta}: cannot write ({exc.strerror or exc}); check the destination") from None
-        written = _stream(response, url, part, mode, digest, written, entry.size, on_bytes, transfers)
-    on_bytes(written)
-    transfers.check()  # a cut connection may end the body early: that is no failure to retry
+
+
+def _is_no_prefix(response: requests.Response, saved: dict, offset: int, size: int | None) -> bool:
+    """The answer to a range request says the ``.part`` is no prefix of this file: a 416, or a
+    206 whose range or validator is not the one asked for (a 200 is a whole file, fine)."""
+    if response.status_code == 416:
+        return True
+    if response.status_code != 206:
+        return False
+    match = _CONTENT_RANGE.fullmatch(response.headers.get("Content-Range", ""))
+    continues = bool(
+        match
+        and int(match.group(1)) == offset
+        and match.group(3) != "*"
+        and int(match.group(3)) == size
+        and _same_validator(saved, response)
+        and saved.get("size") == size
+    )
+    return not continues
+
+
+def _begin_fresh(response: requests.Response, url: str, entry: FileEntry, meta: Path) -> tuple[hashlib._Hash, int]:
+    """Record the validator of a body that starts the file; an empty digest to feed it."""
+    try:
+        _save_meta(meta, {**_validator(response), "size": entry.size, "url": url})
+    except OSError as exc:
+        raise OutputError(f"{meta}: cannot write ({exc.strerror or exc}); check the destination") from None
+    return hashlib.sha256(), 0
+
+
+def _put_in_place(url: str, entry: FileEntry, target: Path, written: int, digest: hashlib._Hash) -> None:
+    """Rename the ``.part`` to ``target`` if its size and sha256 match ``entry``; delete it if not."""
+    part, meta = part_path(target), meta_path(target)
     if entry.size is not None and written < entry.size:
         raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
     if written != entry.size or digest.hexdigest() != entry.sha256:
@@ -226,7 +254,6 @@ def fetch_once(
         )
     os.replace(part, target)
     meta.unlink(missing_ok=True)
-    return "resumed" if resumed else "fresh"
 
 
 def _stream(
@@ -279,10 +306,11 @@ def fetch(
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
     transfers: Transfers | None = None,
-) -> str:
+) -> int:
     """Fetch from the first mirror that works: retry connection errors and 5xx with backoff,
     move on after a 404; a checksum mismatch is final (never retried forever). Once
-    ``transfers`` is cancelled, stop (``Cancelled``) and try nothing more."""
+    ``transfers`` is cancelled, stop (``Cancelled``) and try nothing more. Returns the byte the
+    last attempt resumed at, as ``fetch_once``."""
     transfers = transfers or Transfers()
     target.parent.mkdir(parents=True, exist_ok=True)
     reasons = []

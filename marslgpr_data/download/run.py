@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from urllib.parse import quote
 
@@ -21,22 +22,56 @@ import requests
 import urllib3
 
 from .. import __version__, interrupt
-from ..atomic import directory_lock, write_atomically
+from ..atomic import directory_lock, remove_orphans, write_atomically
 from ..catalogue.manifest import (
     MAX_MANIFEST_BYTES,
+    SPLITS,
     STATE_DIR,
     FileEntry,
     Manifest,
     load_manifest,
     manifest_from_bytes,
 )
-from ..checksums import sha256
-from ..errors import MarsLGPRError, OutputError, UsageError
+from ..checksums import Cancelled, sha256
+from ..errors import DataError, MarsLGPRError, OutputError, ParameterError, UsageError
+from ..resources import manifests_dir
 from .archives import Guard, extract_archive
-from .fetch import CHUNK, Cancelled, RetryPolicy, Transfers, fetch, part_path
+from .fetch import CHUNK, RetryPolicy, Transfers, fetch, part_path
 
 GRACE_S = 1.0
 """After Ctrl-C, how long the files in flight get to stop and close their ``.part``."""
+
+
+class FileStatus(StrEnum):
+    """What became of a file in a download or a verification."""
+
+    DOWNLOADED = "downloaded"
+    RESUMED = "resumed"
+    SKIPPED = "skipped"
+    """Present and verified: not fetched again."""
+    FAILED = "failed"
+    MISSING = "missing"
+    CORRUPT = "corrupt"
+    OK = "ok"
+    """Verified on disk (``verify``)."""
+    UNPUBLISHED = "unpublished"
+    """The manifest does not list what it takes to fetch it (a URL, a size, a sha256)."""
+
+
+FAILURES = frozenset({FileStatus.FAILED, FileStatus.MISSING, FileStatus.CORRUPT, FileStatus.UNPUBLISHED})
+
+
+class DiskState(StrEnum):
+    """What ``check_on_disk`` finds of a listed file."""
+
+    OK = "ok"
+    """Present, with the listed size and sha256."""
+    MISSING = "missing"
+    PARTIAL = "partial"
+    """Not there, but a ``.part`` of an interrupted download is."""
+    CORRUPT = "corrupt"
+    UNVERIFIED = "unverified"
+    """Of the listed size, not hashed (a dry run)."""
 
 
 @dataclass(frozen=True)
@@ -49,7 +84,7 @@ class FileTask:
 @dataclass
 class FileOutcome:
     path: str
-    status: str  # downloaded, resumed, skipped, failed, missing, corrupt, ok, unpublished
+    status: FileStatus
     message: str = ""
     size: int = 0
 
@@ -70,12 +105,12 @@ class Plan:
 class Summary:
     outcomes: list[FileOutcome] = field(default_factory=list)
 
-    def count(self, *statuses: str) -> int:
+    def count(self, *statuses: FileStatus | str) -> int:
         return sum(o.status in statuses for o in self.outcomes)
 
     @property
     def failed(self) -> list[FileOutcome]:
-        return [o for o in self.outcomes if o.status in ("failed", "missing", "corrupt", "unpublished")]
+        return [o for o in self.outcomes if o.status in FAILURES]
 
 
 def _session() -> requests.Session:
@@ -84,18 +119,28 @@ def _session() -> requests.Session:
     return session
 
 
+# A mirror "URL" that is no URL: a wrong argument (exit 2), not a network failure (exit 1).
+_BAD_URL = (requests.exceptions.MissingSchema, requests.exceptions.InvalidSchema, requests.exceptions.InvalidURL)
+
+
 def mirror_manifest(url: str) -> Manifest:
     """The manifest a mirror publishes at ``URL/manifest.json``."""
     where = url.rstrip("/") + "/manifest.json"
     try:
         with _session().get(where, timeout=30, stream=True) as response:
-            if response.status_code != 200:
+            if 400 <= response.status_code < 500:  # the URL names no mirror: a wrong argument
                 raise UsageError(
                     f"{where}: HTTP {response.status_code}; a mirror must publish manifest.json at its root"
                 )
+            if response.status_code != 200:
+                raise DataError(f"{where}: HTTP {response.status_code}; the mirror fails now, try again later")
             data = _read_at_most(response, MAX_MANIFEST_BYTES + 1)
+    except _BAD_URL as exc:
+        raise UsageError(f"{url}: not a mirror URL ({type(exc).__name__}); give http(s)://HOST/PATH") from None
     except (requests.RequestException, urllib3.exceptions.HTTPError) as exc:
-        raise UsageError(f"cannot reach the mirror {where} ({type(exc).__name__}); check the URL") from None
+        raise DataError(
+            f"cannot reach the mirror {where} ({type(exc).__name__}); check the URL and the network"
+        ) from None
     manifest = manifest_from_bytes(data, where)
     if not manifest.mirrors:
         manifest = Manifest(manifest.dataset, manifest.sequences, (url.rstrip("/"),), manifest.info, where)
@@ -123,36 +168,69 @@ def plan(
     need_urls: bool = True,
 ) -> Plan:
     if dataset is None and mirror is None:
-        raise UsageError("give --dataset (marslgpr, cmu-gpr or a manifest file) or --mirror URL")
-    manifest = load_manifest(dataset) if dataset is not None else None
+        raise ParameterError("dataset", "must be given (marslgpr, cmu-gpr or a manifest file) unless a mirror is")
+    if split is not None and split not in SPLITS:
+        raise ParameterError("split", f"must be {' or '.join(SPLITS)}, not {split!r}")
+    manifest = _named_manifest(dataset) if dataset is not None else None
     if mirror is not None:
         served = mirror_manifest(mirror)
         if manifest is not None and served.dataset != manifest.dataset:
             raise UsageError(f"the mirror {mirror} serves {served.dataset!r}, not {manifest.dataset!r}")
         manifest = served
     assert manifest is not None
-    if split is not None and split not in ("train", "test"):
-        raise UsageError(f"--split must be train or test, not {split!r}")
+    unknown = [n for n in sequences or [] if n not in {s.name for s in manifest.sequences}]
+    if unknown:
+        raise ParameterError(
+            "sequences",
+            f"must be among those {manifest.source} lists ({', '.join(s.name for s in manifest.sequences)}), "
+            f"not {', '.join(map(repr, unknown))}",
+        )
     chosen = manifest.select(sequences, split)
     if not chosen:
         raise UsageError(f"{manifest.source}: no sequence matches (split {split})")
     tasks, unpublished = [], []
     for seq in chosen:
         if not seq.files:
-            why = f"{manifest.dataset}: no files of {seq.name} are published yet (docs/download.md; or use --mirror)"
-            unpublished.append(FileOutcome(seq.name, "unpublished", why))
+            unpublished.append(FileOutcome(seq.name, FileStatus.UNPUBLISHED, _not_listed(manifest)))
             continue
         for entry in seq.files:
             if not entry.known:
-                unpublished.append(FileOutcome(entry.path, "unpublished", "its size or sha256 is not published yet"))
+                why = f"its size or sha256 is not in the {manifest.dataset} manifest, so it cannot be verified"
+                unpublished.append(FileOutcome(entry.path, FileStatus.UNPUBLISHED, why))
             else:
                 tasks.append(FileTask(seq.name, entry, dest / entry.path))
     if tasks and need_urls and not manifest.mirrors:
-        unpublished += [
-            FileOutcome(t.entry.path, "unpublished", "no mirror URL is published yet; use --mirror") for t in tasks
-        ]
+        why = f"the {manifest.dataset} manifest lists no mirror URL; give a mirror (--mirror URL)"
+        unpublished += [FileOutcome(t.entry.path, FileStatus.UNPUBLISHED, why) for t in tasks]
         tasks = []
     return Plan(manifest, list(manifest.mirrors), tasks, unpublished)
+
+
+def _not_listed(manifest: Manifest) -> str:
+    """Why a sequence whose manifest lists no files cannot be fetched, and what to do instead.
+
+    The shipped manifests list sequences whose files are not recorded (CMU-GPR's are published
+    by its authors, MarsLGPR's not at all): the data may exist, only not here (docs/download.md).
+    """
+    homepage = manifest.info.get("homepage")
+    where = f"; the dataset's home page: {homepage}" if isinstance(homepage, str) and homepage else ""
+    return (
+        f"its files are not listed in the {manifest.dataset} manifest (no mirror URLs, sizes "
+        "or sha256), so they cannot be fetched from here; give a mirror that has them (--mirror URL) or a "
+        f"manifest file that lists them (--dataset FILE), see docs/download.md{where}"
+    )
+
+
+def _named_manifest(dataset: str | Path) -> Manifest:
+    """A shipped dataset's manifest or a manifest file; a name that is neither is a bad argument."""
+    path = Path(dataset)
+    shipped = manifests_dir() / f"{dataset}.json"
+    if not path.exists() and (path.suffix or not shipped.is_file()):
+        names = sorted(p.stem for p in manifests_dir().glob("*.json"))
+        raise ParameterError(
+            "dataset", f"must be a shipped dataset ({', '.join(names)}) or a manifest file, not {str(dataset)!r}"
+        )
+    return load_manifest(dataset)
 
 
 class VerifiedRecord:
@@ -186,30 +264,53 @@ class VerifiedRecord:
             write_atomically(self.path, json.dumps(self._data, indent=1).encode())
 
 
-def check_on_disk(task: FileTask, record: VerifiedRecord | None, verify: bool = True) -> str:
-    """'ok' (present and verified), 'missing', 'partial' or 'corrupt'. ``record`` spares hashing
-    a file verified before and remembers new verdicts; without it every file is hashed and
-    nothing is written. With ``verify=False`` (a dry run) nothing is hashed either, and a
-    file of the right size is 'unverified'."""
+def check_on_disk(
+    task: FileTask,
+    record: VerifiedRecord | None,
+    verify: bool = True,
+    on_bytes: Callable[[int], None] | None = None,
+) -> DiskState:
+    """OK (present and verified), MISSING, PARTIAL or CORRUPT. ``record`` spares hashing a file
+    verified before and remembers new verdicts; without it every file is hashed and nothing is
+    written. With ``verify=False`` (a dry run) nothing is hashed either, and a file of the right
+    size is UNVERIFIED. ``on_bytes`` is told the bytes hashed."""
     if record is not None and record.is_verified(task):
-        return "ok"
+        return DiskState.OK
     if not task.target.is_file():
-        return "partial" if part_path(task.target).is_file() else "missing"
+        return DiskState.PARTIAL if part_path(task.target).is_file() else DiskState.MISSING
     if task.target.stat().st_size != task.entry.size:
-        return "corrupt"
+        return DiskState.CORRUPT
     if not verify:
-        return "unverified"
-    if sha256(task.target) == task.entry.sha256:
+        return DiskState.UNVERIFIED
+    if sha256(task.target, on_bytes=on_bytes) == task.entry.sha256:
         if record is not None:
             record.add(task)
-        return "ok"
-    return "corrupt"
+        return DiskState.OK
+    return DiskState.CORRUPT
 
 
 def destination_lock(dest: Path) -> AbstractContextManager[None]:
     """One download at a time into ``dest`` (``BusyError`` for a second)."""
     (dest / STATE_DIR).mkdir(parents=True, exist_ok=True)
     return directory_lock(dest, f"{STATE_DIR}/lock", "download")
+
+
+def remove_orphans_below(dest: Path, manifest: Manifest) -> list[Path]:
+    """Remove the unfinished temporary files (``atomic.partial_path``) of runs that died, in
+    every directory a download into ``dest`` writes them to: beside each file the manifest
+    lists (its ``NAME.part.json``) and in the downloader's state. Those of a live process stay."""
+    state = dest / STATE_DIR
+    folders = {dest, state}
+    for entry in (f for seq in manifest.sequences for f in seq.files):
+        folders.add((dest / entry.path).parent)
+        if entry.kind == "archive":
+            folders.add(_marker_path(dest, entry).parent)
+    return [path for folder in sorted(folders) for path in remove_orphans(folder)]
+
+
+def _marker_path(dest: Path, entry: FileEntry) -> Path:
+    """Where an archive's unpacking is recorded."""
+    return dest / STATE_DIR / "extracted" / (entry.path + ".done")
 
 
 def _needed_bytes(tasks: list[FileTask]) -> int:
@@ -242,7 +343,7 @@ def _extract(task: FileTask, dest: Path, listed: frozenset[Path], stop: threadin
     is moved into place: a later version (or a run after a crash mid-way) may replace those
     files, never one the manifest lists or one the archive did not bring.
     """
-    marker = dest / STATE_DIR / "extracted" / (task.entry.path + ".done")
+    marker = _marker_path(dest, task.entry)
     previous = _read_marker(marker)
     if previous.get("complete") and previous.get("sha256") == task.entry.sha256:
         return
@@ -282,9 +383,9 @@ def download(
     """Fetch what is missing; return every file's outcome (failures are in it, not raised)."""
     dest = Path(dest)
     if jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, not {jobs}")
+        raise ParameterError("jobs", f"must be at least 1, not {jobs}")
     if dest.exists() and not dest.is_dir():
-        raise UsageError(f"{dest}: is a file; --dest must be a directory")
+        raise ParameterError("dest", f"must be a directory, not the file {str(dest)!r}")
     the_plan = plan(dataset, dest, mirror=mirror, sequences=sequences, split=split)
     policy = policy or RetryPolicy()
     summary = Summary()
@@ -318,30 +419,33 @@ def _fetch_all(
     on_start: OnStart | None,
     on_bytes: OnBytes | None,
 ) -> None:
-    """Under the destination's lock: skip what is verified, check space, fetch the rest."""
+    """Under the destination's lock: sweep what dead runs left, skip what is verified, check
+    space, fetch the rest."""
+    remove_orphans_below(dest, the_plan.manifest)
     record = VerifiedRecord(dest)
     listed = frozenset(dest / f.path for s in the_plan.manifest.sequences for f in s.files)
     todo = []
     for task in the_plan.tasks:
         state = check_on_disk(task, record)
-        if state == "ok":
+        if state is DiskState.OK:
             try:
                 if task.entry.kind == "archive":  # unpacked once per version, even if fetched before
                     _extract(task, dest, listed)
             except (MarsLGPRError, OSError) as exc:
-                report(task, FileOutcome(task.entry.path, "failed", str(exc)))
+                report(task, FileOutcome(task.entry.path, FileStatus.FAILED, str(exc)))
             else:
-                report(task, FileOutcome(task.entry.path, "skipped", "present and verified", task.entry.size or 0))
+                skipped = FileOutcome(task.entry.path, FileStatus.SKIPPED, "present and verified", task.entry.size or 0)
+                report(task, skipped)
         else:
-            if state == "corrupt":
+            if state is DiskState.CORRUPT:
                 task.target.unlink()
             todo.append(task)
     needed = _needed_bytes(todo)
     free = shutil.disk_usage(dest).free
-    if needed > free:
-        raise UsageError(
+    if needed > free:  # the system's shortage, not a wrong argument: exit 1
+        raise OutputError(
             f"{dest}: {needed / 1e9:.2f} GB still to fetch but {free / 1e9:.2f} GB free; "
-            "free space or pick another --dest"
+            "free space or pick another destination"
         )
     if on_start is not None:
         on_start(the_plan, needed)
@@ -352,15 +456,18 @@ def _fetch_all(
     def fetch_one(task: FileTask) -> FileOutcome:
         progress = (lambda n: on_bytes(task, n)) if on_bytes else (lambda n: None)
         try:
-            how = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress, transfers)
+            offset = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress, transfers)
             record.add(task)
             if task.entry.kind == "archive":
                 _extract(task, dest, listed, transfers.cancelled)
         except MarsLGPRError as exc:
-            return FileOutcome(task.entry.path, "failed", str(exc))
+            return FileOutcome(task.entry.path, FileStatus.FAILED, str(exc))
         except (OSError, requests.RequestException) as exc:
-            return FileOutcome(task.entry.path, "failed", f"{type(exc).__name__}: {exc}")
-        return FileOutcome(task.entry.path, "resumed" if how == "resumed" else "downloaded", size=task.entry.size or 0)
+            return FileOutcome(task.entry.path, FileStatus.FAILED, f"{type(exc).__name__}: {exc}")
+        size = task.entry.size or 0
+        if offset:
+            return FileOutcome(task.entry.path, FileStatus.RESUMED, f"from byte {offset} of {size}", size)
+        return FileOutcome(task.entry.path, FileStatus.DOWNLOADED, size=size)
 
     _run_parallel(todo, jobs, fetch_one, report, transfers)
 
@@ -426,19 +533,39 @@ def _next_result(results: queue.SimpleQueue[Result]) -> Result:
             interrupt.checkpoint()  # a Ctrl-C whose KeyboardInterrupt was swallowed somewhere
 
 
-def verify(dataset: str | Path | None, dest: str | Path, **select: object) -> Summary:
-    """Re-check every listed file on disk (size and sha256), fetching and writing nothing."""
+def _size_on_disk(path: Path) -> int | None:
+    try:
+        return path.stat().st_size if path.is_file() else None
+    except OSError:
+        return None
+
+
+def verify(
+    dataset: str | Path | None,
+    dest: str | Path,
+    *,
+    on_start: Callable[[int], None] | None = None,
+    on_bytes: Callable[[int], None] | None = None,
+    **select: object,
+) -> Summary:
+    """Re-check every listed file on disk (size and sha256), fetching and writing nothing.
+
+    ``on_start`` is told the bytes there are to hash, ``on_bytes`` the bytes hashed as they are.
+    """
     dest = Path(dest)
+    if not dest.is_dir():
+        raise ParameterError("dest", f"must be a directory to verify, not {str(dest)!r} (no such directory)")
     the_plan = plan(dataset, dest, need_urls=False, **select)  # type: ignore[arg-type]
     summary = Summary(list(the_plan.unpublished))
-    why = {
-        "missing": "not on disk",
-        "partial": "not on disk (a download was interrupted)",
-        "corrupt": "size or sha256 differs from the manifest",
-        "ok": "",
+    if on_start is not None:
+        on_start(sum(t.entry.size or 0 for t in the_plan.tasks if _size_on_disk(t.target) == t.entry.size))
+    verdicts = {
+        DiskState.MISSING: (FileStatus.MISSING, "not on disk"),
+        DiskState.PARTIAL: (FileStatus.MISSING, "not on disk (a download was interrupted)"),
+        DiskState.CORRUPT: (FileStatus.CORRUPT, "size or sha256 differs from the manifest"),
+        DiskState.OK: (FileStatus.OK, ""),
     }
     for task in the_plan.tasks:
-        state = check_on_disk(task, None)
-        status = "missing" if state == "partial" else state
-        summary.outcomes.append(FileOutcome(task.entry.path, status, why[state], task.entry.size or 0))
+        status, why = verdicts[check_on_disk(task, None, on_bytes=on_bytes)]
+        summary.outcomes.append(FileOutcome(task.entry.path, status, why, task.entry.size or 0))
     return summary
