@@ -46,5 +46,9 @@ class OutputError(MarsLGPRError):
     """The output cannot be written (disk full, no permission); nothing partial is kept."""
 
 
+class UnreachableError(MarsLGPRError):
+    """A server the command needs (a Dask scheduler) did not answer; the system failed, not the command line."""
+
+
 class BusyError(MarsLGPRError):
     """Another run holds the destination (its lock); wait for it or pick another destination."""

@@ -314,10 +314,10 @@ def test_no_checksums_outputs_validate_with_checksums_and_empty_sidecars_are_inv
 
 
 def test_bad_scheduler_address_and_absurd_stack(raw: tuple[Path, str, str], tmp_path: Path) -> None:
-    from marslgpr_data.errors import UsageError
+    from marslgpr_data.errors import ParameterError
 
     root, _, _ = raw
     pytest.importorskip("distributed")
-    with pytest.raises(UsageError, match="cannot reach the Dask scheduler at notaurl"):
+    with pytest.raises(ParameterError, match="scheduler must be an address like tcp://HOST:PORT, not 'notaurl'"):
         convert(root, tmp_path / "h5", scheduler="notaurl", scheduler_timeout_s=1.0)
     assert main(["convert", str(root), str(tmp_path / "h5"), "--stack", "300"]) == 2

@@ -9,7 +9,7 @@ import pytest
 
 from marslgpr_data.cli import main
 from marslgpr_data.convert import convert
-from marslgpr_data.errors import UsageError
+from marslgpr_data.errors import UnreachableError
 from marslgpr_data.h5 import open_sequence
 
 
@@ -52,6 +52,7 @@ def test_dask_scheduler(world: Path, tmp_path: Path, capsys: pytest.CaptureFixtu
 
 def test_unreachable_scheduler_is_a_clear_error(world: Path, tmp_path: Path) -> None:
     pytest.importorskip("distributed")
-    with pytest.raises(UsageError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9"):
+    with pytest.raises(UnreachableError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:9") as caught:
         convert(world, tmp_path / "x", scheduler="tcp://127.0.0.1:9", scheduler_timeout_s=1.0)
+    assert caught.value.exit_code == 1  # the system failed, not the command line
     assert not list((tmp_path / "x").glob("*.h5"))

@@ -22,7 +22,7 @@ from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
 from ..bags.formats import FORMAT_PREFERENCE
 from ..catalogue import Catalogue
-from ..errors import DataError, MarsLGPRError, ParameterError, UsageError
+from ..errors import DataError, MarsLGPRError, OutputError, ParameterError, UnreachableError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
@@ -102,7 +102,7 @@ def _check_destination(dest: Path) -> None:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise UsageError(f"{dest}: cannot write here ({exc.strerror or exc}); pick a writable destination") from None
+        raise OutputError(f"{dest}: cannot write here ({exc.strerror or exc}); pick a writable destination") from None
 
 
 def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
@@ -312,11 +312,13 @@ def _connect(address: str, timeout_s: float) -> Any:
     try:
         from distributed import Client
     except ImportError:
-        raise UsageError("--scheduler needs Dask: pip install 'marslgpr-data[dask]'") from None
+        raise UsageError("a Dask scheduler needs Dask: pip install 'marslgpr-data[dask]'") from None
+    if "://" not in address:
+        raise ParameterError("scheduler", f"must be an address like tcp://HOST:PORT, not {address!r}")
     try:
         return Client(address, timeout=f"{timeout_s}s")
     except (OSError, ValueError, TypeError) as exc:
-        raise UsageError(f"cannot reach the Dask scheduler at {address} ({exc}); is it running?") from None
+        raise UnreachableError(f"cannot reach the Dask scheduler at {address} ({exc}); is it running?") from None
 
 
 def _run_on_dask(client: Any, jobs: list[ConvertJob], finish: OnResult) -> None:
