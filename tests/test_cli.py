@@ -99,3 +99,104 @@ def test_a_failure_mid_run_leaves_no_half_written_sequence(tmp_path: Path, monke
     left = sorted(p.name for p in out.iterdir())
     assert len(left) == 1 and not left[0].startswith(".")  # the first, complete sequence only
     assert not (out / "manifest.json").exists()
+
+
+def test_plural() -> None:
+    from marslgpr_data.cli._common import plural
+
+    assert [plural(n, "GPR trace") for n in (0, 1, 2)] == ["0 GPR traces", "1 GPR trace", "2 GPR traces"]
+    assert plural(1, "sequence") == "1 sequence" and plural(3, "sequence") == "3 sequences"
+    assert plural(2, "index", "indices") == "2 indices"
+
+
+def test_parameters_are_named_by_the_flag_of_the_invoked_command() -> None:
+    from marslgpr_data.cli._common import flag_for, invoked_command
+
+    convert, synth = invoked_command(["convert", "a", "b"]), invoked_command(["-v", "synth", "out"])
+    assert (convert.name, synth.name) == ("convert", "synth")  # type: ignore[union-attr]
+    assert invoked_command(["manifest", "build", "dir"]).name == "build"  # type: ignore[union-attr]
+    assert invoked_command(["manifest"]) is None and invoked_command(["nope"]) is None
+    assert flag_for(convert, "workers") == "--workers"
+    assert flag_for(convert, "fmt") == "--format"
+    assert flag_for(convert, "sequences") == "--sequences"  # the option is named `names`
+    assert flag_for(convert, "topics") == "--topics"
+    assert flag_for(convert, "dest") == "DEST"
+    assert flag_for(synth, "duration_s") == "--duration" and flag_for(synth, "sequences") == "--sequences"
+    assert flag_for(synth, "workers") is None  # synth has no --workers: the parameter's own name is kept
+
+
+def test_a_parameter_error_without_a_flag_keeps_its_name(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import marslgpr_data.synth as library
+    from marslgpr_data.errors import ParameterError
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise ParameterError("window", "must be positive, not 0")
+
+    monkeypatch.setattr(library, "synthesize", refuse)
+    assert main(["synth", str(tmp_path / "out")]) == 2
+    assert _error_line(capsys) == "error: window must be positive, not 0"
+
+
+def _fake_synthesize(monkeypatch: pytest.MonkeyPatch) -> None:
+    """synthesize that passes its checks, announces the first sequence, then is interrupted: writes nothing."""
+    import marslgpr_data.synth as library
+    from marslgpr_data.synth.generate import plan_sequences
+
+    def first_sequence_then_ctrl_c(out_dir: Path, *, sequences: int, config, on_sequence, **kwargs):  # type: ignore[no-untyped-def]
+        plan = plan_sequences(sequences, config.duration_s, ["sand"], 0)[0]
+        on_sequence(plan, 100)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(library, "synthesize", first_sequence_then_ctrl_c)
+
+
+def test_synth_announces_its_size_before_writing(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _fake_synthesize(monkeypatch)
+    out = tmp_path / "out"
+    assert main(["synth", str(out), "--duration", "60"]) == 130
+    err = capsys.readouterr().err
+    assert f"writing up to 31.0 MB into {out} (2 sequences of 60 s in 1 bag format)" in err
+    assert err.rstrip().endswith("interrupted")
+    assert main(["synth", str(out), "--duration", "60", "-q"]) == 130
+    assert capsys.readouterr().err.strip() == "interrupted"
+
+
+def test_synth_warns_clearly_of_a_large_run_with_the_cameras(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _fake_synthesize(monkeypatch)
+    out = tmp_path / "out"
+    argv = ["synth", str(out), "--sequences", "2", "--duration", "120", "--format", "all", "--cameras", "-q"]
+    assert main(argv) == 130
+    (warning, last) = [line for line in capsys.readouterr().err.splitlines() if line]
+    assert warning.startswith(f"warning: this writes up to 29.33 GB into {out} (2 sequences of 120 s in 3 bag formats")
+    assert "--no-cameras writes about 0.14 GB" in warning and last == "interrupted"
+
+
+def test_synth_exit_codes_of_failed_writes(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    from marslgpr_data.synth import generate
+
+    real = generate.write_truth
+
+    def full_disk(sequence, path):  # type: ignore[no-untyped-def]
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(generate, "write_truth", full_disk)
+    assert main(["synth", str(tmp_path / "a"), "-n", "1", "--duration", "5", "-q"]) == 1
+    assert "No space left on device" in _error_line(capsys)
+    monkeypatch.setattr(generate, "write_truth", real)
+
+    def refused(path):  # type: ignore[no-untyped-def]
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(shutil, "disk_usage", refused)  # an OSError the library does not wrap: no traceback
+    assert main(["synth", str(tmp_path / "b"), "-n", "1", "--duration", "5", "-q"]) == 1
+    assert _error_line(capsys) == f"error: {tmp_path}: Permission denied"

@@ -1,4 +1,5 @@
-"""What every command shares: the command group, the stderr console, progress displays."""
+"""What every command shares: the command group, the stderr console, progress displays, and how
+a library parameter is named on the command line."""
 
 from __future__ import annotations
 
@@ -84,9 +85,78 @@ def detail(message: str) -> None:
         stderr.print(message, markup=False, highlight=False, soft_wrap=True)
 
 
+def note(message: str) -> None:
+    """A line on stderr about the run (an estimate, what is about to happen), unless ``--quiet``."""
+    if not quiet():
+        stderr.print(message, markup=False, highlight=False, soft_wrap=True)
+
+
+def error(message: str) -> None:
+    """``error: ...`` on stderr, always: one line, however long (a path is never broken)."""
+    stderr.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+
+
 def warn(message: str) -> None:
     """``warning: ...`` on stderr, always (also with ``--quiet``)."""
     stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
+
+
+def plural(n: int, word: str, plural_word: str | None = None) -> str:
+    """A count and its noun: ``1 GPR trace``, ``2 GPR traces``; ``plural_word`` when adding an s is wrong."""
+    return f"{n} {word}" if n == 1 else f"{n} {plural_word or word + 's'}"
+
+
+PARAMETER_OPTIONS = {
+    "duration_s": "duration",
+    "gpr_bound_mv": "gpr_bound",
+    "sequences": "names",
+    "topics": "topics_file",
+    "slip_window_s": "slip_window",
+    "speed_window_s": "speed_window",
+}
+"""Library parameter -> the Python name of the option that sets it, where the two differ (``convert``'s
+``sequences`` is its ``--sequences`` option, named ``names``). Looked up only when the command has no
+option of the parameter's own name (``synth``'s ``--sequences`` is named ``sequences``)."""
+
+
+def invoked_command(argv: list[str]) -> click.Command | None:
+    """The command ``argv`` runs (``manifest build`` is ``build``); None if it names none.
+
+    The groups take no option with a value, so every word that is not an option names a command
+    until a command that is not a group is reached."""
+    command: click.Command = app
+    for word in argv:
+        if not isinstance(command, click.Group):
+            break
+        if word.startswith("-"):
+            continue
+        found = command.commands.get(word)
+        if found is None:
+            return None
+        command = found
+    return None if isinstance(command, click.Group) else command
+
+
+def flags(command: click.Command) -> dict[str, str]:
+    """{Python name of each parameter: how the command line spells it}: an option's longest flag
+    (``--workers``), an argument's metavar (``DEST``)."""
+    spelled = {}
+    for param in command.params:
+        if param.name is None:
+            continue
+        if isinstance(param, click.Option):
+            spelled[param.name] = max(param.opts, key=len)
+        else:
+            spelled[param.name] = param.human_readable_name
+    return spelled
+
+
+def flag_for(command: click.Command | None, parameter: str) -> str | None:
+    """The flag of ``command`` that sets the library's ``parameter``, or None if it has none."""
+    if command is None:
+        return None
+    spelled = flags(command)
+    return spelled.get(parameter) or spelled.get(PARAMETER_OPTIONS.get(parameter, ""))
 
 
 def human_bytes(n: int) -> str:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -12,9 +14,21 @@ from rich.console import Console
 from rich.table import Table
 
 from ..bags.formats import FORMAT_PREFERENCE
-from ..errors import UsageError
+from ..errors import DataError, ParameterError, UsageError
 from ..platform import HUSKY
-from ._common import add_task, app, progress_messages, stderr, stop
+from ._common import (
+    add_task,
+    app,
+    detail,
+    error,
+    plural,
+    progress_messages,
+    quiet,
+    say,
+    stop,
+    verbose,
+    warn,
+)
 
 
 @app.command()
@@ -23,7 +37,7 @@ from ._common import add_task, app, progress_messages, stderr, stop
 @click.option(
     "--topics",
     "topics_file",
-    type=click.Path(path_type=Path),
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="Topic-role TOML file (default: the shipped MarsLGPR one).",
 )
 @click.option(
@@ -93,12 +107,15 @@ def convert(
     try:
         platform = dataclasses.replace(HUSKY, wheel_radius=wheel_radius, wheel_separation=wheel_separation)
         params = ConvertParams(gpr_bound_mv=gpr_bound, stack=stack, keep_raw=keep_raw, platform=platform)
+    except ParameterError:
+        raise  # main names the flag
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     sequences = [n.strip() for item in names for n in item.split(",") if n.strip()]
     progress = progress_messages()
     tasks: dict[str, Any] = {}
     overall: list[Any] = []
+    planned: dict[str, Any] = {}
 
     def on_progress(name: str, done: int, total: int) -> None:
         if name not in tasks:
@@ -106,12 +123,16 @@ def convert(
         progress.update(tasks[name], completed=done, total=total)
 
     def on_plan(jobs: list[Any]) -> None:
-        overall.append(add_task(progress, "all sequences", len(jobs), unit="sequences"))
+        planned.update((job.name, job) for job in jobs)
+        unit = "sequence" if len(jobs) == 1 else "sequences"
+        overall.append(add_task(progress, "all sequences", len(jobs), unit=unit))
 
     def on_result(result: Any) -> None:
         progress.advance(overall[0], 1)
         if result.name in tasks:
             progress.update(tasks[result.name], completed=progress.tasks[tasks[result.name]].total)
+        if verbose():
+            detail(_what_was_done(result, planned.get(result.name)))
 
     try:
         results = run_convert(
@@ -132,61 +153,154 @@ def convert(
         )
     finally:
         stop(progress)
-    table = Table(title=f"{dest}")
-    for column in ("sequence", "status", "traces", "masked", "seconds", "note"):
-        table.add_column(column)
-    for r in results:
-        note = r.message if r.status is not ConvertStatus.CONVERTED else "; ".join(r.warnings)
-        table.add_row(
-            r.name,
-            r.status,
-            str(r.counts.get("gpr_traces", "")),
-            str(r.counts.get("aligned_masked", "")),
-            f"{r.seconds:.1f}",
-            note,
-        )
-    Console().print(table)
+    if not quiet():
+        _print_results(dest, results)
     for r in results:
         for warning in r.warnings if r.status is ConvertStatus.CONVERTED else []:
-            stderr.print(f"warning: {r.name}: {warning}", markup=False, highlight=False, soft_wrap=True)
+            warn(f"{r.name}: {warning}")
     failed = [r for r in results if r.status is ConvertStatus.FAILED]
     for r in failed:
-        stderr.print(f"error: {r.message}", markup=False, highlight=False, soft_wrap=True)
+        error(r.message)
     if failed:
         raise click.exceptions.Exit(1)
 
 
+def _what_was_done(result: Any, job: Any) -> str:
+    """The ``--verbose`` line of one sequence: why it was skipped, or which bag was read."""
+    from ..convert import ConvertStatus
+
+    if result.status is ConvertStatus.SKIPPED:
+        return (
+            f"{result.name}: skipped: {result.output} is {result.message} (same sources, parameters, "
+            "topics and format); --overwrite converts it again"
+        )
+    if job is None:
+        return f"{result.name}: {result.status}"
+    bag = f"the {job.bag.format} bag {', '.join(str(p) for p in job.bag.paths)}"
+    poses = f" and the poses {job.pose_file}" if job.pose_file is not None else " (no reference poses)"
+    if result.status is ConvertStatus.CONVERTED:
+        traces = plural(result.counts.get("gpr_traces", 0), "GPR trace")
+        return f"{result.name}: read {bag}{poses}; wrote {result.output} ({traces})"
+    return f"{result.name}: failed reading {bag}{poses}"
+
+
+def _print_results(dest: Path, results: list[Any]) -> None:
+    """The summary table, then one line of totals. The note column is cut to fit: each full
+    message is printed below the table as its own ``warning:`` or ``error:`` line."""
+    from ..convert import ConvertStatus
+
+    table = Table(title=f"{dest}")
+    for column in ("sequence", "status", "traces", "masked", "seconds"):
+        table.add_column(column, no_wrap=True)
+    table.add_column("note", no_wrap=True, overflow="ellipsis")
+    for r in results:
+        note = r.message if r.status is not ConvertStatus.CONVERTED else "; ".join(r.warnings)
+        table.add_row(
+            r.name,
+            r.status.value,
+            str(r.counts.get("gpr_traces", "")),
+            str(r.counts.get("aligned_masked", "")),
+            f"{r.seconds:.1f}",
+            note,
+            style="red" if r.status is ConvertStatus.FAILED else None,
+        )
+    Console().print(table)
+    tally = ", ".join(f"{sum(r.status is status for r in results)} {status.value}" for status in ConvertStatus)
+    say(f"{plural(len(results), 'sequence')}: {tally}")
+
+
+def h5_files(paths: Iterable[Path], what: str) -> list[Path]:
+    """The files named on the command line, a directory standing for every .h5 in it.
+
+    A path that does not exist, or a directory without .h5 files, is a usage error (exit 2)."""
+    files: list[Path] = []
+    for path in paths:
+        if not path.exists():
+            raise UsageError(f"{path}: no such file or directory")
+        if path.is_dir():
+            found = sorted(path.glob("*.h5"))
+            if not found:
+                raise UsageError(f"{path}: no .h5 files to {what}")
+            files += found
+        else:
+            files.append(path)
+    return list(dict.fromkeys(files))
+
+
+STREAM_COLUMNS = "{:<12}  {:>7}  {:>7}  {:>14}  {:<24}  {:>6}"
+"""stream, count, rate Hz, start (epoch s), start (UTC), span s: 80 characters wide."""
+
+
+def _stream_rows(summary: Any) -> list[str]:
+    from ..h5.info import utc_time
+
+    rows = [STREAM_COLUMNS.format("stream", "count", "rate Hz", "start", "start (UTC)", "span s")]
+    for s in summary.streams:
+        rate = f"{s.rate_hz:.2f}" if math.isfinite(s.rate_hz) else "-"
+        start = f"{s.start:.3f}" if math.isfinite(s.start) else "-"
+        span = f"{s.span_s:.1f}" if math.isfinite(s.span_s) else "-"
+        rows.append(STREAM_COLUMNS.format(s.name, s.count, rate, start, utc_time(s.start) or "-", span))
+    return rows
+
+
+def _describe(summary: Any) -> list[str]:
+    """What ``info`` prints of one file, as plain lines: never wrapped, so a path stays whole."""
+    attrs = summary.attrs
+    gpr_traces = next((s.count for s in summary.streams if s.name == "gpr"), 0)
+    lines = [
+        f"{summary.sequence}  {summary.path}  (format {attrs.get('format_version')}, "
+        f"toolkit {attrs.get('toolkit_version')}, {attrs.get('created')})",
+        *_stream_rows(summary),
+        f"reference covers {summary.coverage:.1%} of {plural(gpr_traces, 'GPR trace')}; "
+        f"raw traces {'kept' if summary.keeps_raw else 'not kept'}",
+        "counts: " + ", ".join(f"{k}={v}" for k, v in attrs.get("counts", {}).items()),
+        *(f"warning: {w}" for w in attrs.get("warnings", [])),
+        f"converted from {attrs.get('source_format')}:",
+        *(
+            f"  {source['path']}  {source['size']:,} bytes  sha256 {source.get('sha256', '?')}"
+            for source in attrs.get("sources", [])
+        ),
+        "parameters: " + json.dumps(attrs.get("parameters", {})),
+    ]
+    return lines
+
+
 @app.command()
-@click.argument("file", type=click.Path(path_type=Path))
-def info(file: Path) -> None:
-    """Show what a converted sequence FILE.h5 holds: streams, rates, span, coverage, provenance."""
+@click.argument("paths", nargs=-1, required=True, metavar="FILE.h5|DIR...", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document: a list with one object per file.")
+def info(paths: tuple[Path, ...], as_json: bool) -> None:
+    """Show what converted sequence files hold: streams, rates, span, coverage, provenance.
+
+    Give files, or directories (each stands for every .h5 in it). A file that cannot be read is
+    one error line; the others are still shown, and the exit code is 1. Stream starts are
+    seconds since the Unix epoch, and the same in UTC. With --json the output is one list, one
+    object per file (a file that cannot be read: its path and the error).
+    """
     from ..h5.info import summarize
 
-    summary = summarize(file)
-    console = Console()
-    attrs = summary.attrs
-    console.print(
-        f"[bold]{summary.sequence}[/bold]  {file}  (format {attrs.get('format_version')}, "
-        f"toolkit {attrs.get('toolkit_version')}, {attrs.get('created')})"
-    )
-    table = Table()
-    for column in ("stream", "count", "rate Hz", "start", "span s"):
-        table.add_column(column)
-    for s in summary.streams:
-        table.add_row(s.name, str(s.count), f"{s.rate_hz:.2f}", f"{s.start:.3f}", f"{s.end - s.start:.1f}")
-    console.print(table)
-    counts = attrs.get("counts", {})
-    console.print(
-        f"reference covers {summary.coverage:.1%} of GPR traces; "
-        f"raw traces {'kept' if summary.keeps_raw else 'not kept'}"
-    )
-    console.print("counts: " + ", ".join(f"{k}={v}" for k, v in counts.items()))
-    for w in attrs.get("warnings", []):
-        console.print(f"warning: {w}", markup=False)
-    console.print(f"converted from {attrs.get('source_format')}:")
-    for source in attrs.get("sources", []):
-        console.print(f"  {source['path']}  {source['size']:,} bytes  sha256 {source.get('sha256', '?')}", markup=False)
-    console.print("parameters: " + json.dumps(attrs.get("parameters", {})), markup=False)
+    documents: list[dict[str, Any]] = []
+    failed = shown = 0
+    for path in h5_files(paths, "show"):
+        detail(f"reading {path}")
+        try:
+            summary = summarize(path)
+        except DataError as exc:
+            error(str(exc))
+            failed += 1
+            documents.append({"path": str(path), "error": str(exc)})
+            continue
+        if as_json:
+            documents.append(summary.to_dict())
+        elif quiet():
+            for w in summary.attrs.get("warnings", []):
+                warn(f"{path}: {w}")
+        else:
+            click.echo("\n".join(["", *_describe(summary)] if shown else _describe(summary)))
+            shown += 1
+    if as_json:
+        click.echo(json.dumps(documents, indent=2, default=str))
+    if failed:
+        raise click.exceptions.Exit(1)
 
 
 @app.command()
@@ -195,21 +309,31 @@ def info(file: Path) -> None:
     "--checksums", is_flag=True, help="Also recompute the sha256 of every source still present (slow on large bags)."
 )
 def validate(dest: Path, checksums: bool) -> None:
-    """Re-check every converted file in DEST (or one FILE.h5): schema, checksums, stamps, sources."""
+    """Re-check every converted file in DEST (or one FILE.h5): schema, checksums, stamps, sources.
+
+    Prints each file's verdict and the problems of an invalid one; exit 1 if any is invalid.
+    """
     from ..h5.validate import validate_file
 
-    if not dest.exists():
-        raise UsageError(f"{dest}: no such file or directory")
-    files = [dest] if dest.is_file() else sorted(dest.glob("*.h5"))
-    if not files:
-        raise UsageError(f"{dest}: no .h5 files to validate")
+    files = h5_files([dest], "validate")
+    progress = progress_messages()
     bad = 0
-    for path in files:
-        problems = validate_file(path, deep=checksums)
-        bad += bool(problems)
-        click.echo(f"{'ok     ' if not problems else 'INVALID'} {path}")
-        for problem in problems:
-            click.echo(f"        {problem}")
-    click.echo(f"{len(files) - bad} valid, {bad} invalid")
+    try:
+        task = add_task(progress, "validating", len(files), unit="file" if len(files) == 1 else "files")
+        for path in files:
+            progress.update(task, description=f"validating {path.name}")
+            problems = validate_file(path, deep=checksums)
+            progress.advance(task)
+            bad += bool(problems)
+            if problems:
+                click.echo(f"INVALID {path}")
+                for problem in problems:
+                    click.echo(f"        {problem}")
+            elif not quiet():
+                click.echo(f"ok      {path}")
+        progress.update(task, description="validated")
+    finally:
+        stop(progress)
+    say(f"{plural(len(files), 'file')}: {len(files) - bad} valid, {bad} invalid")
     if bad:
         raise click.exceptions.Exit(1)
