@@ -17,7 +17,7 @@ $(BIN)/activate:
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 	$(BIN)/python -m pip install --quiet "$(TORCH)" || $(BIN)/python -m pip install --quiet "torch>=2.2"
-	$(BIN)/python -m pip install --quiet -e ".[dev,dask,lightning]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,dask,lightning,plot]"
 	touch $@
 
 venv: $(VENV)/.installed
@@ -30,6 +30,8 @@ demo: $(VENV)/.installed
 	$(BIN)/marslgpr-data convert $(DEMO_DIR)/raw $(DEMO_DIR)/h5
 	$(BIN)/marslgpr-data validate $(DEMO_DIR)/h5
 	$(BIN)/marslgpr-data info $$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1)
+	first=$$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1); \
+	$(BIN)/marslgpr-data plot "$$first" --out "$(DEMO_DIR)/$$(basename "$$first" .h5).png"
 	$(BIN)/python -c "from marslgpr_data import SequenceDataset; ds = SequenceDataset('$(DEMO_DIR)/h5', split='train'); \
 	s = ds[0]; print(f'{len(ds)} training windows; first: bscan {tuple(s[\"bscan\"].shape)}, displacement {float(s[\"displacement\"]):.3f} m')"
 
