@@ -14,7 +14,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from marslgpr_data import SequenceDataset
-from marslgpr_data.errors import DataError, UsageError
+from marslgpr_data.errors import DataError, MarsLGPRError, ParameterError, UsageError
 from marslgpr_data.h5 import open_sequence
 
 
@@ -142,3 +142,90 @@ def test_a_file_converted_again_after_the_dataset_was_built_is_refused(
     assert ds[int(ds.windows_of(third)[-1])]["sequence"] == third
     with pytest.raises(DataError, match=rf"{third}\.h5: the file changed since the dataset was built"):
         worker[int(worker.windows_of(third)[0])]
+
+
+@pytest.mark.parametrize(
+    ("arguments", "parameter"),
+    [
+        ({"window": 0}, "window"),
+        ({"window": 2.5}, "window"),
+        ({"stride": 0}, "stride"),
+        ({"max_gap_s": 0}, "max_gap_s"),
+        ({"filters": "papr"}, "filters"),
+        ({"filters": ["gain"]}, "filters"),
+        ({"filters": [("sec_gain", {"alpha": 0.01})]}, "filters"),
+        ({"filters": [("wavelet_denoise", {"wavelet": "db66"})]}, "filters"),
+        ({"split": "val"}, "split"),
+        ({"target": "speed"}, "target"),
+        ({"sequences": ["01-01-00-00-00"]}, "sequences"),
+        ({"sequences": "01-01-00-00-00"}, "sequences"),
+        ({"transforms": "flip"}, "transforms"),
+        ({"rows": {"01-01-00-00-00": slice(0, 10)}}, "rows"),
+        ({"rows": [0, 10]}, "rows"),
+    ],
+)
+def test_a_bad_argument_raises_a_parameter_error_naming_it(
+    h5_world: Path, arguments: dict[str, object], parameter: str
+) -> None:
+    with pytest.raises(MarsLGPRError) as caught:
+        SequenceDataset(h5_world, **arguments)
+    assert isinstance(caught.value, ParameterError) and isinstance(caught.value, ValueError)
+    assert caught.value.parameter == parameter and str(caught.value).startswith(f"{parameter} ")
+
+
+def test_a_test_sequence_asked_for_in_the_train_split_is_refused(h5_world: Path) -> None:
+    (test,) = SequenceDataset(h5_world, split="test").sequences
+    with pytest.raises(ParameterError, match=f"sequences names {test}, not of the train split"):
+        SequenceDataset(h5_world, split="train", sequences=[test])
+    with pytest.raises(ParameterError, match=f"sequence is '{test}', not one of"):
+        SequenceDataset(h5_world, split="train").windows_of(test)
+
+
+def test_one_file_or_a_list_of_files_is_a_root(h5_world: Path, tmp_path: Path) -> None:
+    files = sorted(h5_world.glob("*.h5"))
+    whole = SequenceDataset(h5_world, filters=None)
+    one = SequenceDataset(files[1], filters=None)
+    assert one.sequences == [whole.sequences[1]] and len(one) == len(whole.windows_of(whole.sequences[1]))
+    assert torch.equal(one[0]["bscan"], whole[int(whole.windows_of(whole.sequences[1])[0])]["bscan"])
+    two = SequenceDataset([str(files[2]), files[0]], filters=None)
+    assert two.sequences == [whole.sequences[2], whole.sequences[0]]
+    assert len(two) == len(whole.windows_of(whole.sequences[0])) + len(whole.windows_of(whole.sequences[2]))
+    with pytest.raises(DataError, match="both sequence"):
+        SequenceDataset([files[0], files[0]])
+    with pytest.raises(DataError, match=r"missing\.h5: no such converted \.h5 file"):
+        SequenceDataset([files[0], tmp_path / "missing.h5"])
+    (tmp_path / "notes.txt").write_text("not a sequence")
+    with pytest.raises(ParameterError, match=r"root is .*notes\.txt, not a directory or a converted \.h5 file"):
+        SequenceDataset(tmp_path / "notes.txt")
+
+
+def test_a_window_longer_than_every_sequence_is_refused_and_one_longer_than_some_warns(h5_world: Path) -> None:
+    lengths = {}
+    for path in sorted(h5_world.glob("*.h5")):
+        with open_sequence(path) as f:
+            lengths[f.sequence] = f.length("gpr/stamps")
+    longest = max(lengths, key=lambda name: lengths[name])
+    with pytest.raises(ParameterError, match=rf"window is .*the longest, {longest}, has {lengths[longest]} traces"):
+        SequenceDataset(h5_world, window=lengths[longest] + 1)
+    assert len(SequenceDataset(h5_world, window=min(lengths.values()))) >= len(lengths)
+    first, second, _ = SequenceDataset(h5_world, split="train").sequences
+    with pytest.warns(UserWarning, match=rf"longer than {first} \(5 traces in rows 0:5\): skipped"):
+        ds = SequenceDataset(h5_world, split="train", rows={first: slice(0, 5)})
+    assert len(ds.windows_of(first)) == 0 and len(ds.windows_of(second)) > 0
+
+
+@pytest.mark.parametrize("block", [(0, 10), slice(0, 10, 2), slice(0.5, 10)])
+def test_rows_must_be_slices_of_consecutive_rows(h5_world: Path, block: object) -> None:
+    (name,) = SequenceDataset(h5_world, split="test").sequences
+    with pytest.raises(ParameterError, match=f"rows of {name} must be a slice of consecutive rows"):
+        SequenceDataset(h5_world, split="test", rows={name: block})  # type: ignore[dict-item]
+
+
+def test_rows_keep_only_the_windows_inside_them(h5_world: Path) -> None:
+    (name,) = SequenceDataset(h5_world, split="test").sequences
+    with open_sequence(h5_world / f"{name}.h5") as f:
+        rows = f.length("gpr/stamps")
+    inside = SequenceDataset(h5_world, split="test", filters=None, rows={name: slice(20, -20)}, stride=3)
+    starts = np.array([inside[i]["index"] for i in range(len(inside))])
+    assert starts.size and starts.min() >= 20 and starts.max() + 10 <= rows - 20
+    assert np.all(np.diff(starts) >= 3)

@@ -17,6 +17,7 @@ from marslgpr_data.datasets.filters import (
     sec_gain_curve,
     wavelet_denoise,
 )
+from marslgpr_data.errors import MarsLGPRError, ParameterError
 
 windows = arrays(np.float64, st.tuples(st.integers(1, 12), st.just(200)), elements=st.floats(-60, 60))
 batches = arrays(
@@ -102,3 +103,30 @@ def test_chains_from_names_and_parameters() -> None:
         resolve_filters(["gain"])
     with pytest.raises(ValueError, match="filters must be"):
         resolve_filters("papers")
+
+
+@pytest.mark.parametrize(
+    "filters",
+    [
+        "papr",
+        ["gain"],
+        {"dewow": {}, "gain": {}},
+        [("sec_gain", {"alpha": 0.01})],
+        [("dewow", {"traces": 1})],
+        [("dewow", {"degree": 2}, "extra")],
+        [42],
+        42,
+        FilterChain((("nope", {}),)),
+    ],
+)
+def test_a_bad_filter_argument_raises_a_parameter_error_on_filters(filters: object) -> None:
+    with pytest.raises(MarsLGPRError) as caught:
+        resolve_filters(filters)  # type: ignore[arg-type]
+    assert isinstance(caught.value, ParameterError) and caught.value.parameter == "filters"
+
+
+def test_a_parameter_value_a_filter_refuses_is_caught_by_check() -> None:
+    chain = resolve_filters([("wavelet_denoise", {"wavelet": "db66"})])
+    with pytest.raises(ParameterError, match=r"filters cannot run on a window of shape .*db66"):
+        chain.check((10, 200))
+    FilterChain.paper().check((10, 200))

@@ -8,6 +8,7 @@ alike, with no Python loop per trace. ``FilterChain`` composes them by name; the
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
@@ -15,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pywt
+
+from ..errors import ParameterError
 
 
 def background_removal(traces: np.ndarray) -> np.ndarray:
@@ -92,14 +95,15 @@ class FilterChain:
 
     @classmethod
     def from_config(cls, config: Sequence[Step] | Mapping[str, Mapping[str, Any]]) -> FilterChain:
-        items = config.items() if isinstance(config, Mapping) else config
-        steps = []
-        for step in items:
-            name, params = (step, {}) if isinstance(step, str) else step
-            if name not in FILTERS:
-                raise ValueError(f"unknown filter {name!r}; choose from {', '.join(FILTERS)}")
-            steps.append((name, dict(params)))
-        return cls(tuple(steps))
+        """A chain from names and ``(name, {parameter: value})`` pairs, or a ``{name: parameters}``
+        mapping; ``ParameterError`` (on ``filters``) for an unknown filter or parameter."""
+        if isinstance(config, Mapping):
+            items: Any = config.items()
+        elif isinstance(config, Sequence) and not isinstance(config, str):
+            items = config
+        else:
+            raise ParameterError("filters", f"must be a list of steps or a mapping of filters, not {config!r}")
+        return cls(tuple(_step(step) for step in items))
 
     @classmethod
     def paper(cls) -> FilterChain:
@@ -117,15 +121,51 @@ class FilterChain:
     def names(self) -> list[str]:
         return [name for name, _ in self.steps]
 
+    def check(self, shape: tuple[int, ...]) -> None:
+        """Run the chain once on zeros of ``shape``, so that a parameter value a filter refuses
+        (an unknown wavelet, a string for a number) raises ``ParameterError`` now, not on the
+        first sample in a DataLoader worker."""
+        try:
+            self(np.zeros(shape))
+        except (TypeError, ValueError) as exc:
+            raise ParameterError("filters", f"cannot run on a window of shape {shape}: {exc}") from None
+
 
 def resolve_filters(filters: str | FilterChain | Sequence[Step] | None) -> FilterChain:
     """``"paper"``, ``None`` (no filter, the paper's ablation), a chain, or a config list."""
     if filters is None:
         return FilterChain()
     if isinstance(filters, FilterChain):
+        for step in filters.steps:
+            _step(step)
         return filters
     if filters == "paper":
         return FilterChain.paper()
     if isinstance(filters, str):
-        raise ValueError(f"filters must be 'paper', None, a FilterChain or a list of steps, not {filters!r}")
+        raise ParameterError("filters", f"must be 'paper', None, a FilterChain or a list of steps, not {filters!r}")
     return FilterChain.from_config(filters)
+
+
+def _filter(name: object) -> Callable[..., np.ndarray]:
+    if not isinstance(name, str) or name not in FILTERS:
+        raise ParameterError("filters", f"names an unknown filter {name!r}; choose from {', '.join(FILTERS)}")
+    return FILTERS[name]
+
+
+def _step(step: object) -> tuple[str, dict[str, Any]]:
+    """One step of a config as ``(name, parameters)``, its parameter names checked against the filter's."""
+    if isinstance(step, str):
+        name, params = step, {}
+    elif isinstance(step, Sequence) and len(step) == 2 and isinstance(step[1], Mapping):
+        name, params = step[0], dict(step[1])
+    else:
+        raise ParameterError("filters", f"has a step {step!r} that is neither a name nor (name, {{parameter: value}})")
+    function = _filter(name)
+    try:
+        inspect.signature(function).bind(None, **params)
+    except TypeError:
+        takes = [p for p in inspect.signature(function).parameters][1:]
+        raise ParameterError(
+            "filters", f"gives {name} the parameters {', '.join(sorted(params))}; it takes {', '.join(takes)}"
+        ) from None
+    return name, params

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import numbers
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,11 +13,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..catalogue import load_manifest
-from ..errors import DataError, UsageError
-from ..h5 import open_sequence
+from ..catalogue import SPLITS, load_manifest
+from ..errors import DataError, ParameterError
+from ..h5 import SCHEMA, open_sequence
 from .filters import FilterChain, Step, resolve_filters
-from .windows import window_starts
+from .windows import check_window, window_starts
 
 TARGETS = ("displacement", "step_displacement", "wheel_displacement")
 
@@ -32,17 +34,45 @@ class _Arrays:
     valid: np.ndarray
 
 
-def converted_sequences(root: Path, manifest: str | Path | None = None) -> dict[str, tuple[Path, str | None]]:
-    """Every converted sequence under ``root``: its file and its split (the one recorded at
-    conversion, or the one ``manifest`` gives). Refuses files of another format version."""
-    if not root.is_dir():
-        raise DataError(f"{root}: no such directory of converted sequences; run `marslgpr-data convert` first")
-    files = sorted(root.glob("*.h5"))
+Root = str | Path | Sequence[str | Path]
+"""A directory of converted sequences, one converted ``.h5`` file, or a list of such files."""
+
+
+def _files(root: Root) -> list[Path]:
+    if isinstance(root, str | Path):
+        path = Path(root)
+        if path.is_file():
+            if path.suffix != ".h5":
+                raise ParameterError("root", f"is {path}, not a directory or a converted .h5 file")
+            return [path]
+        if not path.is_dir():
+            raise DataError(
+                f"{path}: no such directory of converted sequences (nor .h5 file); run `marslgpr-data convert` first"
+            )
+        files = sorted(path.glob("*.h5"))
+        if not files:
+            raise DataError(f"{path}: no .h5 files; convert sequences into it with `marslgpr-data convert`")
+        return files
+    files = [Path(p) for p in root]
     if not files:
-        raise DataError(f"{root}: no .h5 files; convert sequences into it with `marslgpr-data convert`")
-    found = {}
+        raise ParameterError("root", "is an empty list; give a directory or .h5 files")
     for path in files:
+        if path.suffix != ".h5":
+            raise ParameterError("root", f"lists {path}, not a converted .h5 file")
+        if not path.is_file():
+            raise DataError(f"{path}: no such converted .h5 file; run `marslgpr-data convert` first")
+    return files
+
+
+def converted_sequences(root: Root, manifest: str | Path | None = None) -> dict[str, tuple[Path, str | None]]:
+    """Every converted sequence of ``root`` (a directory, one .h5 file, or a list of them): its
+    file and its split (the one recorded at conversion, or the one ``manifest`` gives).
+    Refuses files of another format version, and two files of one sequence."""
+    found: dict[str, tuple[Path, str | None]] = {}
+    for path in _files(root):
         with open_sequence(path) as f:
+            if f.sequence in found:
+                raise DataError(f"{found[f.sequence][0]} and {path} are both sequence {f.sequence}; keep one")
             found[f.sequence] = (path, f.split)
     if manifest is not None:
         listed = {s.name: s.split for s in load_manifest(manifest).sequences}
@@ -51,6 +81,10 @@ def converted_sequences(root: Path, manifest: str | Path | None = None) -> dict[
 
 
 Identity = tuple[int, int, int, int]
+
+
+def _rows(block: slice) -> str:
+    return f"{'' if block.start is None else block.start}:{'' if block.stop is None else block.stop}"
 
 
 def _read(path: Path, identity: Identity) -> _Arrays:
@@ -72,7 +106,8 @@ def _read(path: Path, identity: Identity) -> _Arrays:
 
 
 class SequenceDataset(Dataset):
-    """Windows of ``window`` consecutive stacked GPR traces from converted sequence files.
+    """Windows of ``window`` consecutive stacked GPR traces from converted sequence files:
+    those of a directory ``root``, or the one ``.h5`` file or list of files ``root`` names.
 
     A sample is a dict: ``bscan`` (float32 tensor ``(window, 200)``, filtered), ``displacement``
     (metres along the body x axis from the first to the last trace of the window),
@@ -82,7 +117,9 @@ class SequenceDataset(Dataset):
     the window), and ``target`` (the one named by ``target``).
 
     Windows never cross a sequence's end, a gap of more than ``max_gap_s`` in the GPR stream,
-    or (with ``require_reference``) a stretch where the reference is masked. Files are opened
+    or (with ``require_reference``) a stretch where the reference is masked, and lie inside
+    ``rows`` (``{sequence: slice}``) where it names their sequence. A window longer than every
+    sequence raises ``ParameterError``; one longer than some warns, naming them. Files are opened
     lazily in each process (so DataLoader workers work under fork and spawn), each sequence's
     arrays are read once, and filtered windows are cached unless ``cache_filtered=False``.
 
@@ -94,7 +131,7 @@ class SequenceDataset(Dataset):
 
     def __init__(
         self,
-        root: str | Path,
+        root: Root,
         split: str | None = None,
         sequences: Sequence[str] | None = None,
         window: int = 10,
@@ -107,43 +144,100 @@ class SequenceDataset(Dataset):
         require_reference: bool = True,
         manifest: str | Path | None = None,
         cache_filtered: bool = True,
+        rows: Mapping[str, slice] | None = None,
     ) -> None:
-        self.root = Path(root)
-        if split not in (None, "train", "test"):
-            raise UsageError(f"split must be 'train', 'test' or None, not {split!r}")
+        self.root = Path(root) if isinstance(root, str | Path) else [Path(p) for p in root]
+        if split is not None and split not in SPLITS:
+            raise ParameterError("split", f"must be {', '.join(map(repr, SPLITS))} or None, not {split!r}")
         if target not in TARGETS:
-            raise UsageError(f"target must be one of {', '.join(TARGETS)}, not {target!r}")
-        self.window, self.stride, self.target = window, stride, target
+            raise ParameterError("target", f"must be one of {', '.join(TARGETS)}, not {target!r}")
+        if transforms is not None and not callable(transforms):
+            raise ParameterError("transforms", f"must be a callable taking and returning a sample, not {transforms!r}")
+        if isinstance(sequences, str):
+            raise ParameterError("sequences", f"must be a list of sequence names, not one name {sequences!r}")
+        self.window, self.stride, max_gap_s = check_window(window, stride, max_gap_s)
+        self.target = target
         self.filters = resolve_filters(filters)
+        self.filters.check((self.window, SCHEMA["gpr/traces"].tail[0]))
         self.transforms = transforms
         self.require_reference = require_reference
         self.cache_filtered = cache_filtered
         known = converted_sequences(self.root, manifest)
-        if sequences is not None:
-            unknown = [s for s in sequences if s not in known]
-            if unknown:
-                raise UsageError(f"{self.root}: no sequence {', '.join(unknown)}; it has {', '.join(sorted(known))}")
-            names = list(sequences)
-        else:
-            names = sorted(known, key=lambda n: known[n][0])
-        if split is not None:
-            names = [n for n in names if known[n][1] == split]
+        names = self._select(known, split, sequences)
         self.sequences = names
         self.paths = [known[n][0] for n in names]
         self.splits = {n: known[n][1] for n in names}
+        self.rows = self._check_rows(rows)
         index = []
         self._identities: list[Identity] = []  # travels to DataLoader workers with the rest of the state
-        for k, path in enumerate(self.paths):
+        lengths = {}
+        for k, (name, path) in enumerate(zip(names, self.paths, strict=True)):
             with open_sequence(path) as f:
                 self._identities.append(f.identity())
                 stamps = f.read("gpr/stamps")
                 valid = f.read("aligned/valid") if require_reference else np.ones(stamps.size, bool)
-            for start in window_starts(stamps, valid, window, stride, max_gap_s):
+            first, stop, _ = self.rows.get(name, slice(None)).indices(stamps.size)
+            lengths[name] = max(0, stop - first)
+            usable = np.zeros(stamps.size, bool)
+            usable[first:stop] = valid[first:stop]
+            for start in window_starts(stamps, usable, self.window, self.stride, max_gap_s):
                 index.append((k, int(start)))
+        self._check_lengths(lengths)
         self._index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self._arrays: dict[int, _Arrays] = {}
         self._filtered: dict[int, np.ndarray] = {}
         self._window_row: dict[int, dict[int, int]] = {}
+
+    def _select(
+        self, known: dict[str, tuple[Path, str | None]], split: str | None, sequences: Sequence[str] | None
+    ) -> list[str]:
+        if sequences is None:
+            return [n for n in known if split is None or known[n][1] == split]
+        unknown = [s for s in sequences if s not in known]
+        if unknown:
+            raise ParameterError(
+                "sequences", f"names no sequence {', '.join(unknown)} of {self.root}; it has {', '.join(sorted(known))}"
+            )
+        other = [s for s in sequences if split is not None and known[s][1] != split]
+        if other:
+            raise ParameterError("sequences", f"names {', '.join(other)}, not of the {split} split")
+        return list(dict.fromkeys(sequences))
+
+    def _check_rows(self, rows: Mapping[str, slice] | None) -> dict[str, slice]:
+        if rows is None:
+            return {}
+        if not isinstance(rows, Mapping):
+            raise ParameterError("rows", f"must map sequence names to slices of rows, not {rows!r}")
+        for name, block in rows.items():
+            if name not in self.sequences:
+                raise ParameterError("rows", f"names {name!r}, not one of the dataset's sequences")
+            consecutive = isinstance(block, slice) and block.step in (None, 1)
+            if not consecutive or not all(
+                e is None or isinstance(e, numbers.Integral) for e in (block.start, block.stop)
+            ):
+                raise ParameterError("rows", f"of {name} must be a slice of consecutive rows, not {block!r}")
+        return dict(rows)
+
+    def _check_lengths(self, lengths: dict[str, int]) -> None:
+        """Refuse a window longer than every sequence; name the sequences it is longer than."""
+        short = {name: n for name, n in lengths.items() if n < self.window}
+        if not short:
+            return
+        described = ", ".join(
+            f"{name} ({n} traces{' in rows ' + _rows(self.rows[name]) if name in self.rows else ''})"
+            for name, n in short.items()
+        )
+        if len(short) == len(lengths):
+            longest = max(lengths, key=lambda name: lengths[name])
+            raise ParameterError(
+                "window",
+                f"is {self.window} traces, longer than every sequence: the longest, {longest}, has "
+                f"{lengths[longest]} traces; choose a window of at most {lengths[longest]}",
+            )
+        warnings.warn(
+            f"a window of {self.window} traces is longer than {described}: skipped, no window of them is used",
+            stacklevel=3,
+        )
 
     def __len__(self) -> int:
         return len(self._index)
@@ -201,5 +295,7 @@ class SequenceDataset(Dataset):
 
     def windows_of(self, sequence: str) -> np.ndarray:
         """Dataset indices of the windows of one sequence, in time order."""
+        if sequence not in self.sequences:
+            raise ParameterError("sequence", f"is {sequence!r}, not one of {', '.join(self.sequences)}")
         k = self.sequences.index(sequence)
         return np.flatnonzero(self._index[:, 0] == k)

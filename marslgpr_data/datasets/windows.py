@@ -2,7 +2,28 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
+
+from ..errors import ParameterError
+
+
+def _count(parameter: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(parameter, f"must be a whole number of traces, not {value!r}")
+    if value < 1:
+        raise ParameterError(parameter, f"must be at least 1, not {value}")
+    return int(value)
+
+
+def check_window(window: object, stride: object = 1, max_gap_s: object = 1.0) -> tuple[int, int, float]:
+    """``window`` and ``stride`` as whole numbers of at least 1, ``max_gap_s`` as a positive
+    number of seconds; ``ParameterError`` naming the first that is not."""
+    window, stride = _count("window", window), _count("stride", stride)
+    if isinstance(max_gap_s, bool) or not isinstance(max_gap_s, numbers.Real) or not max_gap_s > 0:
+        raise ParameterError("max_gap_s", f"must be a positive number of seconds, not {max_gap_s!r}")
+    return window, stride, float(max_gap_s)
 
 
 def window_starts(
@@ -12,8 +33,7 @@ def window_starts(
     never span a gap of more than ``max_gap_s`` between two traces, and cover only rows where
     ``valid`` holds. Within each stretch of such windows, every ``stride``-th one is taken from
     the stretch's start (so a gap does not shift the grid of the rest)."""
-    if window < 1 or stride < 1:
-        raise ValueError("window and stride must be at least 1")
+    window, stride, max_gap_s = check_window(window, stride, max_gap_s)
     n = stamps.size
     if n < window:
         return np.empty(0, dtype=np.int64)
