@@ -441,7 +441,9 @@ def test_manifest_build_keeps_the_recorded_mirrors(server: FileServer) -> None:
 
 
 def test_statuses_are_enums_that_print_as_before(server: FileServer, tmp_path: Path) -> None:
-    from marslgpr_data.download.run import DiskState, FileStatus, check_on_disk, plan
+    from marslgpr_data.download.outcomes import FileStatus
+    from marslgpr_data.download.planning import plan
+    from marslgpr_data.download.verification import DiskState, check_on_disk
 
     dest = tmp_path / "dest"
     the_plan = plan(None, dest, mirror=server.url)

@@ -223,7 +223,7 @@ def test_a_manifest_larger_than_the_cap_is_refused(
 
 @pytest.mark.parametrize("source", ["file", "mirror"])
 def test_a_manifest_with_too_many_files_is_refused(tmp_path: Path, source: str) -> None:
-    from marslgpr_data.download.run import mirror_manifest
+    from marslgpr_data.download.planning import mirror_manifest
 
     files = [{}] * 100_001  # entries are counted before any is validated: a huge manifest is refused at once
     raw = {"format_version": 1, "dataset": "x", "sequences": [{"name": "s", "files": files}]}

@@ -71,8 +71,7 @@ def _problem(outcome: Any) -> None:
 
 
 def _verify_only(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
-    from ..download import verify
-    from ..download.run import FileStatus
+    from ..download import FileStatus, verify
 
     progress = progress_bytes()
     bar: list[Any] = []
@@ -97,7 +96,7 @@ def _verify_only(dataset: str | None, dest: Path, select: dict[str, Any]) -> Non
 
 def _dry_run(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
     from ..download import plan
-    from ..download.run import VerifiedRecord, check_on_disk
+    from ..download.verification import VerifiedRecord, check_on_disk
 
     the_plan = plan(dataset, dest, **select)
     record = VerifiedRecord(dest)
@@ -116,8 +115,8 @@ def _dry_run(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
 
 
 def _download(dataset: str | None, dest: Path, jobs: int, select: dict[str, Any]) -> None:
+    from ..download import FileStatus
     from ..download import download as run_download
-    from ..download.run import FileStatus
 
     progress = progress_bytes()
     overall: list[Any] = []

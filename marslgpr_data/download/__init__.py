@@ -4,6 +4,9 @@ The manifests themselves (reading, writing, building one for a mirror) are ``mar
 """
 
 from .fetch import RetryPolicy
-from .run import DiskState, FileOutcome, FileStatus, Plan, Summary, download, plan, verify
+from .outcomes import FileOutcome, FileStatus, Summary
+from .planning import Plan, plan
+from .run import download
+from .verification import DiskState, verify
 
 __all__ = ["DiskState", "FileOutcome", "FileStatus", "Plan", "RetryPolicy", "Summary", "download", "plan", "verify"]

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import requests
 
+from .. import __version__
 from ..atomic import write_atomically
 from ..catalogue.manifest import FileEntry
 from ..checksums import Cancelled, sha256_state
@@ -86,6 +87,13 @@ def _shut_down(response: requests.Response) -> None:
     with contextlib.suppress(OSError):  # already closed
         # The plain socket's shutdown, also for TLS: SSLSocket.shutdown would unwrap under the reader.
         socket.socket.shutdown(sock, socket.SHUT_RDWR)
+
+
+def new_session() -> requests.Session:
+    """An HTTP session whose ``User-Agent`` names this package and its version."""
+    session = requests.Session()
+    session.headers["User-Agent"] = f"marslgpr-data/{__version__}"
+    return session
 
 
 @dataclass(frozen=True)
