@@ -102,7 +102,7 @@ def test_a_failure_mid_run_leaves_no_half_written_sequence(tmp_path: Path, monke
 
 
 def test_plural() -> None:
-    from marslgpr_data.cli._common import plural
+    from marslgpr_data.words import plural
 
     assert [plural(n, "GPR trace") for n in (0, 1, 2)] == ["0 GPR traces", "1 GPR trace", "2 GPR traces"]
     assert plural(1, "sequence") == "1 sequence" and plural(3, "sequence") == "3 sequences"

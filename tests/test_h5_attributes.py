@@ -153,7 +153,7 @@ def test_a_corrupt_provenance_is_a_data_error_naming_the_attribute(tmp_path: Pat
     attrs = {"dataset": "x", "sequence": "s", "sources": "not a list", "parameters": {}, "topics": {}}
     with pytest.raises(DataError, match="attribute sources"):
         Provenance.from_attrs(attrs, tmp_path / "f.h5")
-    with pytest.raises(DataError, match="attribute parameters"):
+    with pytest.raises(DataError, match="attribute parameters is corrupt"):
         Provenance.from_attrs({**attrs, "sources": [], "parameters": []}, tmp_path / "f.h5")
 
 

@@ -240,6 +240,17 @@ def test_plot_sample_of_a_dataset_item(h5_world: Path, tmp_path: Path) -> None:
         plot_sample({"bscan": np.zeros((2, 10, 200))})
 
 
+def test_the_dataset_draws_its_own_samples(h5_world: Path, tmp_path: Path) -> None:
+    """``SequenceDataset.plot(i)``, as torchgeo datasets have: sample i, on the file's own time axis."""
+    from marslgpr_data import SequenceDataset
+
+    ds = SequenceDataset(h5_world, split="train")
+    fig = ds.plot(3, tmp_path / "three.png")
+    assert (tmp_path / "three.png").is_file() and ds[3]["sequence"] in fig.get_suptitle()
+    low, high = _panels(fig)["bscan"].get_ylim()
+    assert low == pytest.approx(199.5 * 0.1) and high == pytest.approx(-0.05)  # 200 samples of 100 ps: 20 ns
+
+
 # --- without matplotlib -------------------------------------------------------------------------
 
 

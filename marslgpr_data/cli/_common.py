@@ -101,11 +101,6 @@ def warn(message: str) -> None:
     stderr.print(f"warning: {message}", markup=False, highlight=False, soft_wrap=True)
 
 
-def plural(n: int, word: str, plural_word: str | None = None) -> str:
-    """A count and its noun: ``1 GPR trace``, ``2 GPR traces``; ``plural_word`` when adding an s is wrong."""
-    return f"{n} {word}" if n == 1 else f"{n} {plural_word or word + 's'}"
-
-
 PARAMETER_OPTIONS = {
     "duration_s": "duration",
     "gpr_bound_mv": "gpr_bound",

@@ -16,12 +16,12 @@ from rich.table import Table
 from ..bags.formats import FORMAT_PREFERENCE
 from ..errors import DataError, ParameterError, UsageError
 from ..platform import HUSKY
+from ..words import plural
 from ._common import (
     add_task,
     app,
     detail,
     error,
-    plural,
     progress_messages,
     quiet,
     say,
@@ -245,22 +245,19 @@ def _stream_rows(summary: Any) -> list[str]:
 
 def _describe(summary: Any) -> list[str]:
     """What ``info`` prints of one file, as plain lines: never wrapped, so a path stays whole."""
-    attrs = summary.attrs
+    made = summary.provenance
     gpr_traces = next((s.count for s in summary.streams if s.name == "gpr"), 0)
     lines = [
-        f"{summary.sequence}  {summary.path}  (format {attrs.get('format_version')}, "
-        f"toolkit {attrs.get('toolkit_version')}, {attrs.get('created')})",
+        f"{summary.sequence}  {summary.path}  (format {summary.attrs.get('format_version')}, "
+        f"toolkit {made.toolkit_version}, {made.created})",
         *_stream_rows(summary),
         f"reference covers {summary.coverage:.1%} of {plural(gpr_traces, 'GPR trace')}; "
         f"raw traces {'kept' if summary.keeps_raw else 'not kept'}",
-        "counts: " + ", ".join(f"{k}={v}" for k, v in attrs.get("counts", {}).items()),
-        *(f"warning: {w}" for w in attrs.get("warnings", [])),
-        f"converted from {attrs.get('source_format')}:",
-        *(
-            f"  {source['path']}  {source['size']:,} bytes  sha256 {source.get('sha256', '?')}"
-            for source in attrs.get("sources", [])
-        ),
-        "parameters: " + json.dumps(attrs.get("parameters", {})),
+        "counts: " + ", ".join(f"{k}={v}" for k, v in made.counts.items()),
+        *(f"warning: {w}" for w in made.warnings),
+        f"converted from {made.source_format}" + (f", below {made.source_root}:" if made.source_root else ":"),
+        *(f"  {s.path}  {s.size:,} bytes  sha256 {s.sha256 or '-'}" for s in made.sources),
+        "parameters: " + json.dumps(made.parameters),
     ]
     return lines
 

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..catalogue import SPLITS
 from ..errors import OutputError
+from ..words import plural
 from ._common import add_task, app, detail, human_bytes, progress_bytes, say, stderr, stop, task_advancer, warn
 
 stdout = Console()
@@ -59,11 +60,6 @@ def download(
         _dry_run(dataset, dest, select)
     else:
         _download(dataset, dest, jobs, select)
-
-
-def plural(n: int, word: str) -> str:
-    """``1 file``, ``2 files``: a count and its noun."""
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def _problem(outcome: Any) -> None:

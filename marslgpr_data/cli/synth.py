@@ -11,7 +11,8 @@ from rich.console import Console
 from rich.table import Table
 
 from ..bags.formats import BagFormat
-from ._common import app, human_bytes, note, plural, progress_messages, quiet, say, stop, task_advancer, warn
+from ..words import plural
+from ._common import app, human_bytes, note, progress_messages, quiet, say, stop, task_advancer, warn
 
 FORMAT_CHOICES = (*(f.value for f in BagFormat), "all")
 LARGE_BYTES = 5_000_000_000

@@ -21,6 +21,7 @@ from ..h5.attributes import Provenance
 from ..h5.schema import sequence_image
 from ..h5.validate import sidecar, validate_file, write_checksum
 from ..topics import REQUIRED_ROLES, TopicMap
+from ..words import plural
 from .align import align
 from .gpr import GPRResult, clean_gpr
 from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, provenance, source_files
@@ -258,17 +259,17 @@ def _warnings(counts: dict[str, int]) -> list[str]:
     """What the counts say a user should know, in words."""
     out = []
     if counts.get("gpr_wrong_length_messages"):
-        out.append(f"{counts['gpr_wrong_length_messages']} GPR messages of the wrong length dropped")
+        out.append(f"{plural(counts['gpr_wrong_length_messages'], 'GPR message')} of the wrong length dropped")
     for stream in ("gpr", "imu", "wheel", "odom", "reference"):
         if counts.get(f"{stream}_out_of_order"):
-            out.append(f"{counts[f'{stream}_out_of_order']} {stream} stamps out of order (sorted)")
+            out.append(f"{plural(counts[f'{stream}_out_of_order'], f'{stream} stamp')} out of order (sorted)")
     if counts.get("reference_conflicting_duplicates"):
         out.append(
-            f"{counts['reference_conflicting_duplicates']} reference stamps repeated with a different pose "
+            f"{plural(counts['reference_conflicting_duplicates'], 'reference stamp')} repeated with a different pose "
             "(the first pose of each stamp kept)"
         )
     if counts.get("aligned_masked"):
-        out.append(f"{counts['aligned_masked']} GPR traces outside the reference poses (masked)")
+        out.append(f"{plural(counts['aligned_masked'], 'GPR trace')} outside the reference poses (masked)")
     return out
 
 

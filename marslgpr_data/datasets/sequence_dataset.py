@@ -293,6 +293,18 @@ class SequenceDataset(Dataset):
         sample["target"] = sample[self.target]
         return self.transforms(sample) if self.transforms is not None else sample
 
+    def plot(self, i: int, out: str | Path | None = None, **options: Any) -> Any:
+        """Sample ``i`` drawn: its B-scan against two-way time and the displacement through it
+        (a matplotlib ``Figure``; with ``out``, also written as a PNG). ``options`` go to
+        ``datasets.plot.plot_sample``. Needs the ``plot`` extra (matplotlib)."""
+        from .plot import plot_sample
+
+        sample = self[i]
+        with open_sequence(self.paths[self.sequences.index(sample["sequence"])]) as f:
+            interval = f.platform.gpr_sample_interval_ns
+        options.setdefault("sample_interval_ns", interval)
+        return plot_sample(sample, out, **options)
+
     def windows_of(self, sequence: str) -> np.ndarray:
         """Dataset indices of the windows of one sequence, in time order."""
         if sequence not in self.sequences:

@@ -173,8 +173,9 @@ class Provenance:
 
         def get(key: str, kind: type | tuple[type, ...], default: Any = None) -> Any:
             value = attrs.get(key, default)
-            if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-                raise DataError(f"{where}: attribute {key} is missing or corrupt; convert the sequence again")
+            if not isinstance(value, kind):
+                state = "missing" if key not in attrs else "corrupt"
+                raise DataError(f"{where}: attribute {key} is {state}; convert the sequence again")
             return value
 
         raw_sources = get("sources", list)

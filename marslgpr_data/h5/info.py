@@ -14,12 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DataError
+from .attributes import Provenance
 from .schema import SequenceFile
 
 STREAMS = ("gpr", "gpr/raw", "gpr/messages", "imu", "wheels", "odom", "reference")
-PROVENANCE = {"counts": dict, "parameters": dict, "warnings": list, "sources": list}
-"""The JSON attributes ``info`` prints, and what each decodes to."""
 
 
 def utc_time(stamp: float) -> str | None:
@@ -72,6 +70,8 @@ class FileSummary:
     path: Path
     sequence: str
     attrs: dict[str, Any]
+    provenance: Provenance
+    """The attributes typed: sources (where they are now: ``location(source_root)``), parameters, counts."""
     streams: list[StreamSummary]
     coverage: float
     """Share of GPR traces the reference covers."""
@@ -89,21 +89,11 @@ class FileSummary:
         }
 
 
-def _check_provenance(path: str | Path, attrs: dict[str, Any]) -> None:
-    """Refuse attributes that are not what the converter writes: strings have no checksum in HDF5."""
-    bad = [key for key, kind in PROVENANCE.items() if key in attrs and not isinstance(attrs[key], kind)]
-    sources = attrs.get("sources", [])
-    if not bad and not all(isinstance(s, dict) and "path" in s and isinstance(s.get("size"), int) for s in sources):
-        bad.append("sources")
-    if bad:
-        raise DataError(f"{path}: attribute {bad[0]} is corrupt; convert the sequence again")
-
-
 def summarize(path: str | Path) -> FileSummary:
     """What the file holds; ``DataError`` if any part of it that is read is corrupt."""
     with SequenceFile(path) as f:
         attrs = f.attrs
-        _check_provenance(path, attrs)
+        made = f.provenance  # refuses attributes that are not what the converter writes (no checksum on strings)
         streams = []
         for name in STREAMS:
             stamps = f.read(f"{name}/stamps") if f.has(f"{name}/stamps") else np.empty(0)
@@ -116,6 +106,7 @@ def summarize(path: str | Path) -> FileSummary:
             path=Path(path),
             sequence=f.sequence,
             attrs=attrs,
+            provenance=made,
             streams=streams,
             coverage=float(valid.mean()) if valid.size else 0.0,
             keeps_raw=f.has("gpr/raw/traces"),
