@@ -112,7 +112,10 @@ def synthesize(
     fmts = _check_request(out_dir, sequences, sites, formats, config, test_sequences)
     topics = topics or load_topics()
     created = not out_dir.exists()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create it ({exc.strerror or exc}); pick another directory") from exc
     entries = []
     staging: Path | None = None
     try:
