@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
+from typing import Self
 from urllib.parse import unquote
 
 
@@ -39,11 +40,11 @@ class Request:
     sent: int
 
 
-class FileServer:
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.faults = Faults()
-        self.log: list[Request] = []
+class LocalServer:
+    """A real HTTP server on 127.0.0.1, serving from a thread while in a ``with`` block;
+    subclasses answer each GET in ``handle``."""
+
+    def start_server(self) -> None:
         server = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -61,13 +62,24 @@ class FileServer:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.httpd.server_address[1]}"
 
-    def __enter__(self) -> FileServer:
+    def __enter__(self) -> Self:
         self.thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.httpd.shutdown()
         self.httpd.server_close()
+
+    def handle(self, h: BaseHTTPRequestHandler) -> None:
+        raise NotImplementedError
+
+
+class FileServer(LocalServer):
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.faults = Faults()
+        self.log: list[Request] = []
+        self.start_server()
 
     def requests_for(self, rel: str) -> list[Request]:
         return [r for r in self.log if r.path == rel]

@@ -14,9 +14,8 @@ from __future__ import annotations
 import email.utils
 import hashlib
 import os
-import threading
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -25,6 +24,8 @@ import pytest
 from marslgpr_data.catalogue import build_manifest, load_manifest, write_manifest
 from marslgpr_data.checksums import sha256
 from marslgpr_data.download import RetryPolicy, download
+
+from .httpserver import LocalServer
 
 FAST = RetryPolicy(attempts=3, backoff_s=0.01, timeout_s=5.0)
 REL = "seq/data.bin"
@@ -49,7 +50,7 @@ class Version:
 
 
 @dataclass
-class RangeIgnoringServer:
+class RangeIgnoringServer(LocalServer):
     """Serves ``manifest.json`` and one file of the current ``version``; ``Range`` always wins."""
 
     version: Version
@@ -58,30 +59,7 @@ class RangeIgnoringServer:
     log: list[Seen] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        server = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *args: object) -> None:
-                pass
-
-            def do_GET(self) -> None:
-                server.handle(self)
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.httpd.daemon_threads = True
-        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.httpd.server_address[1]}"
-
-    def __enter__(self) -> RangeIgnoringServer:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        self.start_server()
 
     def for_file(self) -> list[Seen]:
         return [s for s in self.log if s.path == REL]

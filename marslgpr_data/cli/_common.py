@@ -44,20 +44,11 @@ def add_verbosity(group: click.Group) -> None:
             add_verbosity(command)
             continue
         command.params += [
-            click.Option(
-                ["-q", "--quiet"],
-                is_flag=True,
-                expose_value=False,
-                callback=_remember,
-                help="Print only errors and warnings: no progress, no summary.",
-            ),
-            click.Option(
-                ["-v", "--verbose"],
-                is_flag=True,
-                expose_value=False,
-                callback=_remember,
-                help="Also say what is done and why (what is skipped, which path was read).",
-            ),
+            click.Option(flags, is_flag=True, expose_value=False, callback=_remember, help=help_text)
+            for flags, help_text in (
+                (["-q", "--quiet"], "Print only errors and warnings: no progress, no summary."),
+                (["-v", "--verbose"], "Also say what is done and why (what is skipped, which path was read)."),
+            )
         ]
 
 
