@@ -22,7 +22,7 @@ from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
 from ..bags.formats import FORMAT_PREFERENCE
 from ..catalogue import Catalogue
-from ..errors import DataError, MarsLGPRError, OutputError, ParameterError, UnreachableError, UsageError
+from ..errors import DataError, MarsLGPRError, ParameterError, UnreachableError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
 from ..topics import TopicMap, load_topics
@@ -102,7 +102,7 @@ def _check_destination(dest: Path) -> None:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise OutputError(f"{dest}: cannot write here ({exc.strerror or exc}); pick a writable destination") from None
+        raise UsageError(f"{dest}: cannot write here ({exc.strerror or exc}); pick a writable destination") from None
 
 
 def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
