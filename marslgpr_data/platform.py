@@ -44,24 +44,39 @@ class Platform:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> Platform:
         """The platform ``to_dict`` (or a file's ``parameters.platform`` attribute) describes;
-        keys it lacks take the defaults, unknown keys are refused (``ConfigError`` naming them)."""
+        keys it lacks take the defaults. Unknown keys and values of the wrong type (a fraction
+        for a count, a lever arm that is not two numbers) are refused: ``ConfigError`` naming them."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"platform constants must be a table of names and values, not {values!r}")
         known = {f.name: f for f in fields(cls)}
         unknown = sorted(set(values) - set(known))
         if unknown:
             raise ConfigError(f"unknown platform constants {', '.join(unknown)}; known: {', '.join(known)}")
-        try:
-            kwargs = {
-                k: tuple(v) if isinstance(getattr(HUSKY, k), tuple) else type(getattr(HUSKY, k))(v)
-                for k, v in values.items()
-            }
-        except (TypeError, ValueError):
-            raise ConfigError(f"platform constants of the wrong type in {dict(values)}") from None
+        kwargs: dict[str, Any] = {}
+        for key, value in values.items():
+            default = getattr(HUSKY, key)
+            if isinstance(default, tuple):
+                ok = isinstance(value, list | tuple) and len(value) == len(default)
+                ok = ok and all(_is_number(v) for v in value)
+                kwargs[key] = tuple(float(v) for v in value) if ok else None
+            elif isinstance(default, int):
+                ok = isinstance(value, int) and not isinstance(value, bool)
+                kwargs[key] = value
+            else:
+                ok = _is_number(value)
+                kwargs[key] = float(value) if ok else None
+            if not ok:
+                raise ConfigError(f"platform constant {key} must be like {default!r}, not {value!r}")
         return cls(**kwargs)
 
     @property
     def radians_per_tick(self) -> float:
         """Wheel rotation of one encoder tick."""
         return 1.0 / (self.ticks_per_metre * self.wheel_radius)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 HUSKY = Platform()

@@ -50,7 +50,7 @@ def _copy_world(converted: tuple[Path, Path], tmp_path: Path) -> tuple[Path, Pat
 def test_a_stranger_with_h5py_reads_what_the_file_is(converted: tuple[Path, Path]) -> None:
     _, output = converted
     with h5py.File(output, "r") as f:
-        assert set(ROOT_ATTRIBUTES) <= set(f.attrs)
+        assert set(ROOT_ATTRIBUTES) == set(f.attrs)
         assert "sequence" in f.attrs["title"] and "marslgpr" in f.attrs["title"]
         assert "docs/format.md" in f.attrs["format_document"]
         assert "umfieldrobotics.github.io/marslgpr" in f.attrs["paper"]
@@ -90,6 +90,13 @@ def test_parameters_and_platform_rebuild_from_the_file(converted: tuple[Path, Pa
         Platform.from_dict({"wheel_diameter": 0.33})
     with pytest.raises(ConfigError, match="stak"):
         ConvertParams.from_dict({"stak": 3})
+    for bad in ({"stack": "3"}, {"stack": 2.5}, {"platform": [1]}, {"stack": 0}, {"keep_raw": 1}):
+        with pytest.raises(ConfigError):
+            ConvertParams.from_dict(bad)
+    for bad in ({"gpr_samples": 200.9}, {"gpr_lever_arm": [0.1, 0.2, 0.3]}, {"wheel_radius": "0.2"}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            Platform.from_dict(bad)
+    assert Platform.from_dict({"wheel_radius": 1}).wheel_radius == 1.0
 
 
 @pytest.mark.parametrize(
@@ -114,10 +121,8 @@ def test_a_touched_source_with_the_same_content_is_not_a_change(converted: tuple
         made = f.provenance
     bag = made.sources[0].location(made.source_root)
     os.utime(bag, ns=(made.sources[0].mtime_ns + 10**9, made.sources[0].mtime_ns + 10**9))
-    assert validate_file(output, deep=True) == []
-    shallow = validate_file(output)
-    assert len(shallow) == 1 and "modification time changed" in shallow[0] and "--checksums" in shallow[0]
-    assert main(["validate", str(output.parent), "--checksums"]) == 0
+    assert validate_file(output, deep=True) == validate_file(output) == []
+    assert main(["validate", str(output.parent)]) == 0
     (again,) = convert(raw, output.parent)
     assert again.status is ConvertStatus.SKIPPED
     with bag.open("r+b") as f:  # same size and time, other bytes: only the sha256 sees it
@@ -128,6 +133,36 @@ def test_a_touched_source_with_the_same_content_is_not_a_change(converted: tuple
     os.utime(bag, ns=(made.sources[0].mtime_ns, made.sources[0].mtime_ns))
     (problem,) = validate_file(output, deep=True)
     assert "content changed" in problem and str(bag) in problem
+
+
+def test_without_a_recorded_sha256_a_touched_source_is_reported(converted: tuple[Path, Path], tmp_path: Path) -> None:
+    raw = converted[0]
+    shutil.copytree(raw, tmp_path / "raw", copy_function=shutil.copy2)
+    (result,) = convert(tmp_path / "raw", tmp_path / "h5", checksums=False)
+    with open_sequence(result.output) as f:
+        made = f.provenance
+    assert all(s.sha256 is None for s in made.sources)
+    bag = made.sources[0].location(made.source_root)
+    os.utime(bag, ns=(made.sources[0].mtime_ns + 10**9, made.sources[0].mtime_ns + 10**9))
+    (problem,) = validate_file(result.output, deep=True)
+    assert str(bag) in problem and "no sha256 was recorded" in problem
+
+
+@pytest.mark.parametrize(
+    ("files", "root"),
+    [
+        (["a/x.bag"], "a"),
+        (["a/x_0.bag", "a/x_1.bag", "a/x_poses.txt"], "a"),
+        (["a/ros1/x.bag", "a/x_poses.txt"], "a"),
+        (["a/ros2/x/metadata.yaml", "a/ros2/x/x.mcap", "b/x_poses.txt"], ""),
+    ],
+)
+def test_the_source_root_is_the_deepest_common_directory(tmp_path: Path, files: list[str], root: str) -> None:
+    paths = [tmp_path / f for f in files]
+    for path in paths:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"x")
+    assert Provenance.root_of(paths) == (tmp_path / root).resolve()
 
 
 def test_files_from_before_the_source_root_still_validate_and_skip(
@@ -147,6 +182,18 @@ def test_files_from_before_the_source_root_still_validate_and_skip(
     assert validate_file(output, deep=True) == []
     (again,) = convert(raw, output.parent)
     assert again.status is ConvertStatus.SKIPPED, again.message
+
+
+def test_a_corrupt_platform_is_named_once(converted: tuple[Path, Path], tmp_path: Path) -> None:
+    copy = tmp_path / "copy.h5"
+    shutil.copy2(converted[1], copy)
+    with h5py.File(copy, "r+") as f:
+        parameters = json.loads(f.attrs["parameters"])
+        parameters["platform"] = [1, 2]
+        f.attrs["parameters"] = json.dumps(parameters)
+    with open_sequence(copy) as f, pytest.raises(DataError) as caught:
+        _ = f.platform
+    assert str(caught.value).count(str(copy)) == 1 and "parameters is corrupt" in str(caught.value)
 
 
 def test_a_corrupt_provenance_is_a_data_error_naming_the_attribute(tmp_path: Path) -> None:

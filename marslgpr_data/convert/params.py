@@ -54,6 +54,8 @@ class ConvertParams:
     def from_dict(cls, values: Mapping[str, Any]) -> ConvertParams:
         """The parameters ``to_dict`` (or a file's ``parameters`` attribute) describes; unknown
         keys are refused (``ConfigError`` naming them), missing ones take the defaults."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"conversion parameters must be a table of names and values, not {values!r}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -61,4 +63,23 @@ class ConvertParams:
         kwargs = dict(values)
         if "platform" in kwargs:
             kwargs["platform"] = Platform.from_dict(kwargs["platform"])
-        return cls(**kwargs)
+        for f in fields(cls):
+            if f.name in kwargs and f.name != "platform":
+                kind = type(getattr(_DEFAULT, f.name))
+                value = kwargs[f.name]
+                ok = (
+                    isinstance(value, bool)
+                    if kind is bool
+                    else isinstance(value, int | float) and not isinstance(value, bool)
+                )
+                if not ok or (kind is int and not isinstance(value, int)):
+                    raise ConfigError(
+                        f"conversion parameter {f.name} must be like {getattr(_DEFAULT, f.name)!r}, not {value!r}"
+                    )
+        try:
+            return cls(**kwargs)
+        except ParameterError as exc:
+            raise ConfigError(f"conversion parameters: {exc}") from None
+
+
+_DEFAULT = ConvertParams()

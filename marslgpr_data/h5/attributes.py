@@ -82,22 +82,20 @@ class Source:
     def change(self, root: str, deep: bool) -> str | None:
         """How the file at its location differs from the record, or None if it does not.
 
-        A different size is a change. A different modification time alone is not, when
-        ``deep`` and the content hashes to the recorded sha256 (``touch``, a copy that kept the
-        bytes); without ``deep`` it cannot be told apart from an edit and is reported as such.
-        ``deep`` also compares the sha256 of a file whose size and time did not change.
+        A different size is a change. A different modification time alone is not, when the
+        content hashes to the recorded sha256 (``touch``, a copy that kept the bytes): such a
+        file is hashed whenever a sha256 was recorded, so ``validate`` and a re-run of
+        ``convert`` agree. Without a recorded sha256 a changed time cannot be told apart from
+        an edit and is reported. ``deep`` also hashes files whose size and time did not change.
         """
         path = self.location(root)
         stat = path.stat()
         if stat.st_size != self.size:
             return f"its size changed ({self.size} -> {stat.st_size} bytes)"
         touched = stat.st_mtime_ns != self.mtime_ns
-        if not deep or self.sha256 is None:
-            if touched:
-                hint = "; check its content with --checksums" if self.sha256 else ""
-                return f"its modification time changed{hint}"
-            return None
-        if sha256(path) != self.sha256:
+        if self.sha256 is None:
+            return "its modification time changed and no sha256 was recorded to compare" if touched else None
+        if (touched or deep) and sha256(path) != self.sha256:
             return "its content changed (sha256)"
         return None
 
@@ -135,7 +133,7 @@ class Provenance:
         try:
             return Platform.from_dict(self.parameters.get("platform", {}))
         except ConfigError as exc:
-            raise DataError(f"attribute parameters: {exc}") from None
+            raise DataError(f"attribute parameters is corrupt ({exc}); convert the sequence again") from None
 
     def to_attrs(self) -> dict[str, Any]:
         """The root attributes, self-describing ones included (JSON-able values)."""
@@ -204,14 +202,17 @@ class Provenance:
         )
 
     def source_changes(self, deep: bool = False) -> list[tuple[Path, str]]:
-        """(location, how) of each source that changed since conversion; moved or deleted ones are
-        skipped (nothing to compare with). ``OSError`` if one cannot be read."""
+        """(location, how) of each source that changed since conversion, or cannot be read; moved
+        or deleted ones are skipped (nothing to compare with)."""
         changes = []
         for source in self.sources:
             path = source.location(self.source_root)
             if not path.exists():
                 continue
-            how = source.change(self.source_root, deep)
+            try:
+                how = source.change(self.source_root, deep)
+            except OSError as exc:
+                how = f"it cannot be read ({exc.strerror or exc})"
             if how is not None:
                 changes.append((path, how))
         return changes

@@ -343,8 +343,9 @@ class SequenceFile:
     @property
     def platform(self) -> Platform:
         """The platform the file was converted with: what a consumer (the EKF) should use."""
+        made = self.provenance
         try:
-            return self.provenance.platform
+            return made.platform
         except DataError as exc:
             raise DataError(f"{self.path}: {exc}") from None
 
@@ -369,7 +370,7 @@ class SequenceFile:
 
     def read(self, name: str) -> np.ndarray:
         if name not in SCHEMA:
-            raise KeyError(f"{name} is not part of the sequence file format")
+            raise ParameterError("name", f"{name!r} is not a dataset of the sequence file format (see SCHEMA)")
         if not self.has(name):
             raise DataError(f"{self.path}: dataset {name} is missing; convert the sequence again")
         try:

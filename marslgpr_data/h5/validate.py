@@ -44,11 +44,10 @@ def check_sidecar(path: Path) -> list[str]:
 
 def _check_sources(path: Path, provenance: Provenance, deep: bool) -> list[str]:
     """Each source against its record (see ``attributes.Source.change``); moved ones are skipped."""
-    try:
-        changes = provenance.source_changes(deep)
-    except OSError as exc:
-        return [f"{path}: a source cannot be read ({exc.strerror or exc}); check it"]
-    return [f"{path}: source {src} changed since conversion ({how}); convert it again" for src, how in changes]
+    return [
+        f"{path}: source {src}: {how} since conversion; check it, or convert the sequence again"
+        for src, how in provenance.source_changes(deep)
+    ]
 
 
 def _increasing(stamps: np.ndarray, strict: bool) -> bool:
