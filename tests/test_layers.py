@@ -49,6 +49,17 @@ def _module_name(path: Path, package: Path = PACKAGE) -> str:
     return ".".join(parts)
 
 
+ROOT_LAZY = {"SequenceDataset": "datasets", "MarsLGPRDataModule": "datasets", "FilterChain": "datasets"}
+"""Names the root package's ``__getattr__`` imports from a part on first use."""
+
+
+def _root_name(name: str, package_dir: Path) -> str:
+    """What ``from marslgpr_data import name`` imports: a module, a lazy name's part, or the root."""
+    if (package_dir / f"{name}.py").exists() or (package_dir / name).is_dir():
+        return f"{ROOT}.{name}"
+    return f"{ROOT}.{ROOT_LAZY[name]}" if name in ROOT_LAZY else ROOT
+
+
 def imports_of(path: Path, package_dir: Path = PACKAGE) -> set[str]:
     """The package modules ``path`` imports, absolute (``from .. import x`` -> ``marslgpr_data.x``)."""
     name = _module_name(path, package_dir)
@@ -67,10 +78,7 @@ def imports_of(path: Path, package_dir: Path = PACKAGE) -> set[str]:
             if target.split(".")[0] != ROOT:
                 continue
             if target == ROOT:  # from marslgpr_data import x: x is a module or a name of the root
-                found |= {
-                    f"{ROOT}.{a.name}" if (PACKAGE / f"{a.name}.py").exists() or (PACKAGE / a.name).is_dir() else ROOT
-                    for a in node.names
-                }
+                found |= {_root_name(a.name, package_dir) for a in node.names}
             else:
                 found.add(target)
     return found
@@ -106,13 +114,16 @@ def test_the_checker_sees_wrong_arrows(tmp_path: Path) -> None:
     copy = tmp_path / ROOT
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
     with (copy / "datasets" / "windows.py").open("a") as f:
-        f.write("\nfrom ..download.run import download\nfrom .. import convert\n")
+        f.write("\nfrom ..download.run import download\n\n\ndef f():\n    from .. import convert\n")
     with (copy / "errors.py").open("a") as f:
         f.write("\nimport marslgpr_data.h5.schema\n")
+    with (copy / "h5" / "info.py").open("a") as f:
+        f.write("\n\ndef g():\n    from marslgpr_data import SequenceDataset\n")
     assert violations(copy) == [
         "marslgpr_data/datasets/windows.py imports marslgpr_data.convert (datasets -> convert)",
         "marslgpr_data/datasets/windows.py imports marslgpr_data.download.run (datasets -> download)",
         "marslgpr_data/errors.py imports marslgpr_data.h5.schema (errors -> h5)",
+        "marslgpr_data/h5/info.py imports marslgpr_data.datasets (h5 -> datasets)",
     ]
 
 

@@ -10,6 +10,7 @@ from .lookup import Catalogue
 from .manifest import (
     ARCHIVE_SUFFIXES,
     FILE_KINDS,
+    MANIFEST_NAME,
     SPLITS,
     FileEntry,
     Manifest,
@@ -25,6 +26,7 @@ from .manifest import (
 __all__ = [
     "ARCHIVE_SUFFIXES",
     "FILE_KINDS",
+    "MANIFEST_NAME",
     "SPLITS",
     "Catalogue",
     "FileEntry",

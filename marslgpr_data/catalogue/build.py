@@ -8,9 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import DataError, UsageError
-from .manifest import FileEntry, Manifest, SequenceEntry, load_manifest, manifest_to_json, parse_manifest
+from .manifest import MANIFEST_NAME, FileEntry, Manifest, SequenceEntry, load_manifest, manifest_to_json, parse_manifest
 
-SKIP = {"manifest.json"}
+SKIP = {MANIFEST_NAME}
 
 
 def build_manifest(
@@ -33,7 +33,7 @@ def build_manifest(
     if not directory.is_dir():
         raise UsageError(f"{directory}: not a directory")
     warn = on_warning or (lambda message: warnings.warn(message, stacklevel=3))
-    path = directory / "manifest.json"
+    path = directory / MANIFEST_NAME
     previous = load_manifest(path) if path.is_file() else None
     before = {s.name: s for s in previous.sequences} if previous else {}
     sequences = []

@@ -6,7 +6,7 @@ import contextlib
 from pathlib import Path
 
 from ..errors import ConfigError
-from .manifest import Manifest, load_manifest
+from .manifest import MANIFEST_NAME, Manifest, load_manifest
 
 
 class Catalogue:
@@ -23,9 +23,9 @@ class Catalogue:
         found = []
         start = src if src.is_dir() else src.parent
         for place in [start, *list(start.parents)[:2]]:
-            if (place / "manifest.json").is_file():
+            if (place / MANIFEST_NAME).is_file():
                 with contextlib.suppress(ConfigError):
-                    found.append(load_manifest(place / "manifest.json"))
+                    found.append(load_manifest(place / MANIFEST_NAME))
         with contextlib.suppress(ConfigError):
             found.append(load_manifest(dataset))
         return cls(found, dataset)

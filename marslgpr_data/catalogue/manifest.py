@@ -22,6 +22,9 @@ from ..errors import ConfigError, DataError
 from ..resources import manifests_dir
 
 MANIFEST_FORMAT_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+"""The name of a directory's manifest: what synth and ``manifest build`` write, what a mirror
+publishes at its root, what ``convert`` looks for around its source."""
 MAX_MANIFEST_BYTES = 16 << 20
 """The most JSON a manifest may be (a file's entry takes about 150 bytes): a bound on time and memory."""
 MAX_ENTRIES = 100_000

@@ -9,7 +9,7 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from ..catalogue import SPLITS
+from ..catalogue import MANIFEST_NAME, SPLITS
 from ..errors import OutputError
 from ..words import plural
 from ._common import add_task, app, detail, human_bytes, progress_bytes, say, stderr, stop, task_advancer, warn
@@ -184,7 +184,7 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     finally:
         stop(progress)
     try:
-        write_manifest(built, directory / "manifest.json")
+        write_manifest(built, directory / MANIFEST_NAME)
     except OSError as exc:
         raise OutputError(f"{directory / 'manifest.json'}: cannot write ({exc.strerror or exc})") from None
     files = [f for s in built.sequences for f in s.files]

@@ -15,6 +15,7 @@ import requests
 import urllib3
 
 from ..catalogue.manifest import (
+    MANIFEST_NAME,
     MAX_MANIFEST_BYTES,
     SPLITS,
     FileEntry,
@@ -53,7 +54,7 @@ _BAD_URL = (requests.exceptions.MissingSchema, requests.exceptions.InvalidSchema
 
 def mirror_manifest(url: str) -> Manifest:
     """The manifest a mirror publishes at ``URL/manifest.json``."""
-    where = url.rstrip("/") + "/manifest.json"
+    where = f"{url.rstrip('/')}/{MANIFEST_NAME}"
     try:
         with new_session().get(where, timeout=30, stream=True) as response:
             if 400 <= response.status_code < 500:  # the URL names no mirror: a wrong argument

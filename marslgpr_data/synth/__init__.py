@@ -5,7 +5,7 @@ See ``docs/synthetic.md`` for the physics and the file layout.
 """
 
 from .driver import DriverQuirks
-from .generate import MANIFEST_NAME, plan_sequences, synthesize
+from .generate import plan_sequences, synthesize
 from .radar import Radar, RadarSettings
 from .rover import DriveProfile
 from .sensors import SensorSettings
@@ -14,7 +14,6 @@ from .sites import SITES, Site, get_site
 from .subsurface import Subsurface
 
 __all__ = [
-    "MANIFEST_NAME",
     "SITES",
     "DriveProfile",
     "DriverQuirks",

@@ -26,14 +26,13 @@ import numpy as np
 
 from .. import __version__
 from ..bags import BagFormat
-from ..catalogue import FileEntry, Manifest, SequenceEntry, write_manifest
+from ..catalogue import MANIFEST_NAME, FileEntry, Manifest, SequenceEntry, write_manifest
 from ..errors import OutputError, ParameterError, UsageError
 from ..topics import TopicMap, load_topics
 from .output import write_bags, write_reference, write_truth
 from .sequence import SynthConfig, simulate
 from .sites import SITES, get_site
 
-MANIFEST_NAME = "manifest.json"
 SYNTHETIC_DATASET = "marslgpr-synthetic"
 MDRS_TIMEZONE = timezone(timedelta(hours=-7), "MST")
 """Sequence names are the local time at the Mars Desert Research Station."""
