@@ -23,6 +23,7 @@ from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
 from ..errors import ParameterError, UsageError
 from ..h5 import SCHEMA, open_sequence
+from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .sequence_dataset import TARGETS, Root, SequenceDataset, converted_sequences
 from .windows import check_window
@@ -234,9 +235,9 @@ class MarsLGPRDataModule(_Base):
             if rows is None:
                 raise ParameterError(
                     "val_sequences",
-                    f"is {fraction:g}, and {name}, the only training sequence, has {length} traces: too few to hold "
-                    f"out its end and keep a window of {self.window} apart for training; use val_sequences=0 "
-                    "or a smaller window",
+                    f"is {fraction:g}, and {name}, the only training sequence, has {plural(length, 'trace')}: "
+                    f"too few to hold out its end and keep a window of {self.window} apart for training; "
+                    "use val_sequences=0 or a smaller window",
                 )
             train_rows[name], val_rows[name] = rows
         self.train = self._dataset(sequences=list(paths), rows=train_rows)
@@ -297,10 +298,10 @@ class MarsLGPRDataModule(_Base):
         return self._loader(self.test, shuffle=False)
 
 
-def _sequences(count: int, singular: str = "", plural: str = "") -> str:
-    """``1 training sequence``, ``2 training sequences``, with the verb that goes with the count."""
-    verb = singular if count == 1 else plural
-    return f"{verb} {count} training sequence{'' if count == 1 else 's'}".lstrip()
+def _sequences(count: int, singular: str = "", plural_verb: str = "") -> str:
+    """``1 training sequence``, ``are 2 training sequences``: the count, and the verb that goes with it."""
+    verb = singular if count == 1 else plural_verb
+    return f"{verb} {plural(count, 'training sequence')}".lstrip()
 
 
 def _describe(rows: dict[str, slice]) -> str:

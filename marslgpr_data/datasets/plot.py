@@ -33,6 +33,7 @@ from ..atomic import write_atomically
 from ..errors import OutputError, ParameterError, UsageError
 from ..h5 import open_sequence
 from ..platform import HUSKY
+from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 
 if TYPE_CHECKING:
@@ -409,7 +410,7 @@ def plot_sequence(
         start = datetime.fromtimestamp(t0, UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
         span = float(c.gpr_stamps[-1] - c.gpr_stamps[0])
         masked = f"{int((~valid).sum())} masked" if aligned is not None else "no reference aligned"
-        facts.append(f"start {start}, {span:.0f} s, {c.gpr_stamps.size} GPR traces, {masked}")
+        facts.append(f"start {start}, {span:.0f} s, {plural(c.gpr_stamps.size, 'GPR trace')}, {masked}")
     fig.suptitle(head + ("\n" + "  ·  ".join(facts) if facts else ""), fontsize=12)
 
     # Radargrams.
@@ -424,7 +425,8 @@ def plot_sequence(
         ax_raw.set_title(f"{c.sequence}: radargram as converted (gpr/traces: cleaned, stacked, no B-scan filter)")
         if chain.steps:
             names = " → ".join(chain.names())
-            scope = f"blocks of {filter_window} traces" if filter_window else "the whole sequence as one window"
+            whole = "the whole sequence as one window"
+            scope = f"blocks of {plural(filter_window, 'trace')}" if filter_window else whole
             colour = "amplitude (mV, after gain)" if "sec_gain" in chain.names() else "amplitude (mV)"
             _radargram(fig, ax_filtered, x_edges, _filtered(c.traces, chain, filter_window), dt_ns, cmap, colour)
             ax_filtered.set_title(f"{c.sequence}: filtered ({names}; over {scope})")

@@ -16,6 +16,7 @@ from torch.utils.data import Dataset
 from ..catalogue import SPLITS, load_manifest
 from ..errors import DataError, ParameterError
 from ..h5 import SCHEMA, open_sequence
+from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .windows import check_window, window_starts
 
@@ -224,18 +225,19 @@ class SequenceDataset(Dataset):
         if not short:
             return
         described = ", ".join(
-            f"{name} ({n} traces{' in rows ' + _rows(self.rows[name]) if name in self.rows else ''})"
+            f"{name} ({plural(n, 'trace')}{' in rows ' + _rows(self.rows[name]) if name in self.rows else ''})"
             for name, n in short.items()
         )
         if len(short) == len(lengths):
             longest = max(lengths, key=lambda name: lengths[name])
             raise ParameterError(
                 "window",
-                f"is {self.window} traces, longer than every sequence: the longest, {longest}, has "
-                f"{lengths[longest]} traces; choose a window of at most {lengths[longest]}",
+                f"is {plural(self.window, 'trace')}, longer than every sequence: the longest, {longest}, has "
+                f"{plural(lengths[longest], 'trace')}; choose a window of at most {lengths[longest]}",
             )
         warnings.warn(
-            f"a window of {self.window} traces is longer than {described}: skipped, no window of them is used",
+            f"a window of {plural(self.window, 'trace')} is longer than {described}: "
+            "skipped, no window of them is used",
             stacklevel=3,
         )
 
