@@ -62,7 +62,7 @@ def _check_counts(
     if lost and not allow_partial:
         raise DataError(
             f"{source}: {'; '.join(lost)}; the bag is damaged: download it again, "
-            "or convert with --allow-partial to keep what can be read (recorded as a warning)"
+            "or convert with allow_partial (--allow-partial) to keep what can be read (recorded as a warning)"
         )
     return lost
 
@@ -76,7 +76,7 @@ def _roles_by_topic(reader: BagReader, topics: TopicMap) -> dict[str, list[str]]
             have = ", ".join(sorted(available)) or "none"
             raise DataError(
                 f"{reader.name}: no topic {role.topic} for role '{name}'; the bag has {have}. "
-                "Pass a --topics file that maps the roles to this bag's topics"
+                "Give a topics file (topics=, --topics) that maps the roles to this bag's topics"
             )
     by_topic: dict[str, list[str]] = {}
     for name, role in wanted.items():
@@ -280,7 +280,7 @@ def _reference(job: ConvertJob, raw: RawStreams) -> Poses:
         expected = job.topics.reference_path(job.name)
         raise DataError(
             f"{raw.source}: no reference pose file {expected} found beside the bag; "
-            "put it there or name a reference topic in a --topics file"
+            "put it there or name a reference topic in a topics file (topics=, --topics)"
         )
     return read_tum(job.pose_file)
 

@@ -72,7 +72,7 @@ class WheelStream:
             missing = [self.joints[w] for w in WHEEL_JOINTS if self.joints[w] not in names]
             raise DataError(
                 f"{self.source}: wheel joints {missing} not in a joint_states message (it has {names}); "
-                "set [roles.wheels] joints in your --topics file"
+                "set [roles.wheels] joints in your topics file (topics=, --topics)"
             ) from None
         position = msg.position  # type: ignore[attr-defined]
         if len(position) != len(names):

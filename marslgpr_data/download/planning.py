@@ -129,7 +129,7 @@ def plan(
             else:
                 tasks.append(FileTask(seq.name, entry, dest / entry.path))
     if tasks and need_urls and not manifest.mirrors:
-        why = f"the {manifest.dataset} manifest lists no mirror URL; give a mirror (--mirror URL)"
+        why = f"the {manifest.dataset} manifest lists no mirror URL; give a mirror (mirror=URL, --mirror URL)"
         unpublished += [FileOutcome(t.entry.path, FileStatus.UNPUBLISHED, why) for t in tasks]
         tasks = []
     return Plan(manifest, list(manifest.mirrors), tasks, unpublished)
@@ -145,8 +145,8 @@ def _not_listed(manifest: Manifest) -> str:
     where = f"; the dataset's home page: {homepage}" if isinstance(homepage, str) and homepage else ""
     return (
         f"its files are not listed in the {manifest.dataset} manifest (no mirror URLs, sizes "
-        "or sha256), so they cannot be fetched from here; give a mirror that has them (--mirror URL) or a "
-        f"manifest file that lists them (--dataset FILE), see docs/download.md{where}"
+        "or sha256), so they cannot be fetched from here; give a mirror that has them (mirror=URL, --mirror URL) or a "
+        f"manifest file that lists them (dataset=FILE, --dataset FILE), see docs/download.md{where}"
     )
 
 

@@ -139,7 +139,7 @@ def download(
             _fetch_all(the_plan, dest, jobs, policy, report, on_start, on_bytes)
     except OSError as exc:
         raise OutputError(
-            f"{exc.filename or dest}: cannot write ({exc.strerror or exc}); pick a writable --dest"
+            f"{exc.filename or dest}: cannot write ({exc.strerror or exc}); pick a writable destination (dest, --dest)"
         ) from None
     return summary
 

@@ -172,7 +172,7 @@ def _check_request(
     if needed > free:
         raise UsageError(
             f"{out_dir}: about {needed / 1e9:.1f} GB needed but {free / 1e9:.1f} GB free; "
-            "write elsewhere, or use fewer sequences, a shorter --duration or --no-cameras"
+            "write elsewhere, or use fewer sequences, a shorter duration_s (--duration) or no cameras (--no-cameras)"
         )
     return fmts
 
