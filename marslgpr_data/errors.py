@@ -47,7 +47,8 @@ class OutputError(MarsLGPRError):
 
 
 class UnreachableError(MarsLGPRError):
-    """A server the command needs (a Dask scheduler) did not answer; the system failed, not the command line."""
+    """A server the command needs (a mirror, a Dask scheduler) did not answer, or failed: the
+    system failed, not the command line."""
 
 
 class BusyError(MarsLGPRError):

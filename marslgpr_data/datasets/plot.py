@@ -32,7 +32,7 @@ import numpy as np
 from ..atomic import write_atomically
 from ..errors import OutputError, ParameterError, UsageError
 from ..h5 import open_sequence
-from ..platform import HUSKY
+from ..platform import HUSKY, Platform
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 
@@ -184,12 +184,10 @@ class _Contents:
     traces: np.ndarray
     streams: dict[str, _Stream]
     """Present streams by group: ``reference``, ``wheels``, ``odom``, ``imu``, ``aligned``."""
-
-    def parameter(self, *keys: str, default: float) -> float:
-        value: Any = self.attrs.get("parameters")
-        for key in keys:
-            value = value.get(key) if isinstance(value, Mapping) else None
-        return float(value) if isinstance(value, int | float) and value > 0 else default
+    platform: Platform
+    """The platform the file was converted with."""
+    max_reference_gap_s: float
+    """The longest reference gap the conversion interpolated across."""
 
 
 _STREAMS = {
@@ -203,14 +201,17 @@ _STREAMS = {
 
 def _read(path: Path) -> _Contents:
     with open_sequence(path) as f:
-        sequence, attrs = f.sequence, f.attrs
+        sequence, attrs, made = f.sequence, f.attrs, f.provenance
+        platform = f.platform
         gpr_stamps, traces = f.read("gpr/stamps"), f.read("gpr/traces")
         streams = {}
         for group, (stamps, names) in _STREAMS.items():
             # A stream counts when its stamps and every array drawn from it are there and not empty.
             if all(f.has(n) for n in [stamps, *names]) and f.length(stamps) > 0:
                 streams[group] = _Stream(f.read(stamps), {n.split("/", 1)[1]: f.read(n) for n in names})
-    return _Contents(str(sequence), attrs, gpr_stamps, traces, streams)
+    gap = made.parameters.get("max_reference_gap_s")
+    gap = float(gap) if isinstance(gap, int | float) and gap > 0 else 1.0
+    return _Contents(str(sequence), attrs, gpr_stamps, traces, streams, platform, gap)
 
 
 def _along_track(c: _Contents) -> tuple[np.ndarray, str, str | None]:
@@ -389,8 +390,8 @@ def plot_sequence(
     chain = resolve_filters(filters)
     fig = _figure(figsize, dpi)  # before reading: a missing matplotlib is said at once
     c = _read(Path(path))
-    dt_ns = c.parameter("platform", "gpr_sample_interval_ns", default=HUSKY.gpr_sample_interval_ns)
-    max_gap = c.parameter("max_reference_gap_s", default=1.0)
+    dt_ns = c.platform.gpr_sample_interval_ns
+    max_gap = c.max_reference_gap_s
     t0 = float(c.gpr_stamps[0]) if c.gpr_stamps.size else 0.0
     aligned = c.streams.get("aligned")
     valid = aligned.arrays["valid"] if aligned is not None else np.zeros(c.gpr_stamps.size, bool)
@@ -455,7 +456,7 @@ def plot_sequence(
             yaw = np.interp(wheels.stamps, imu.stamps, imu.arrays["yaw"])
             label = "wheels + IMU yaw (integrated)"
         else:
-            separation = c.parameter("platform", "wheel_separation", default=HUSKY.wheel_separation)
+            separation = c.platform.wheel_separation
             yaw = (distance[:, 1] - distance[:, 0]) / separation
             label = "wheels, differential yaw (integrated)"
         xy = _align(wheels.stamps, dead_reckon(distance.mean(axis=1), yaw), yaw, reference)

@@ -23,7 +23,7 @@ from ..catalogue.manifest import (
     load_manifest,
     manifest_from_bytes,
 )
-from ..errors import DataError, OutputError, ParameterError, UsageError
+from ..errors import OutputError, ParameterError, UnreachableError, UsageError
 from ..resources import manifests_dir
 from .fetch import CHUNK, new_session, part_path
 from .outcomes import FileOutcome, FileStatus
@@ -62,12 +62,12 @@ def mirror_manifest(url: str) -> Manifest:
                     f"{where}: HTTP {response.status_code}; a mirror must publish manifest.json at its root"
                 )
             if response.status_code != 200:
-                raise DataError(f"{where}: HTTP {response.status_code}; the mirror fails now, try again later")
+                raise UnreachableError(f"{where}: HTTP {response.status_code}; the mirror fails now, try again later")
             data = _read_at_most(response, MAX_MANIFEST_BYTES + 1)
     except _BAD_URL as exc:
         raise UsageError(f"{url}: not a mirror URL ({type(exc).__name__}); give http(s)://HOST/PATH") from None
     except (requests.RequestException, urllib3.exceptions.HTTPError) as exc:
-        raise DataError(
+        raise UnreachableError(
             f"cannot reach the mirror {where} ({type(exc).__name__}); check the URL and the network"
         ) from None
     manifest = manifest_from_bytes(data, where)
