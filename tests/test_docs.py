@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import re
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
-import click
 import pytest
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "loading.md"
@@ -22,38 +20,30 @@ def _examples() -> list[str]:
     return [b for b in blocks if DEMO_ROOT in b]
 
 
-def _defaults(command: click.Command) -> dict[str, Any]:
-    return {p.name: p.default for p in command.params}
+def _demo_commands() -> list[list[str]]:
+    """The `marslgpr-data synth` and `convert` lines of the Makefile's demo recipe, as arguments."""
+    makefile = (DOC.parents[1] / "Makefile").read_text()
+    recipe = makefile[makefile.index("\ndemo:") :].split("\n\n", 1)[0]
+    commands = []
+    for line in recipe.splitlines():
+        words = line.strip().replace("$(DEMO_DIR)", "demo-out").split()
+        if words[:1] == ["$(BIN)/marslgpr-data"] and words[1] in ("synth", "convert"):
+            commands.append(words[1:])
+    return commands
 
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The directory `make demo` runs in, holding what it leaves in demo-out/: `marslgpr-data synth
-    demo-out/raw --sequences 2 --duration 60 --format all`, then `marslgpr-data convert
-    demo-out/raw demo-out/h5`, through the library with the commands' own defaults."""
-    from marslgpr_data.bags import BagFormat
-    from marslgpr_data.cli.convert import convert as convert_command
-    from marslgpr_data.cli.synth import synth as synth_command
-    from marslgpr_data.convert import ConvertParams, convert
-    from marslgpr_data.platform import HUSKY
-    from marslgpr_data.synth import SynthConfig, synthesize
+    """The directory `make demo` runs in, holding what it leaves in demo-out/: the Makefile's own
+    `synth` and `convert` lines, run through the CLI's entry point."""
+    from marslgpr_data.cli import main
 
+    commands = _demo_commands()
+    assert [c[0] for c in commands] == ["synth", "convert"], commands
     cwd = tmp_path_factory.mktemp("make-demo")
-    out = cwd / "demo-out"
-    s = _defaults(synth_command)
-    synthesize(
-        out / "raw",
-        sequences=2,
-        sites=s["sites"].split(","),
-        formats=list(BagFormat),
-        config=SynthConfig(duration_s=60.0, cameras=s["cameras"]),
-        seed=s["seed"],
-    )
-    c = _defaults(convert_command)
-    platform = dataclasses.replace(HUSKY, wheel_radius=c["wheel_radius"], wheel_separation=c["wheel_separation"])
-    params = ConvertParams(gpr_bound_mv=c["gpr_bound"], stack=c["stack"], keep_raw=c["keep_raw"], platform=platform)
-    results = convert(out / "raw", out / "h5", params=params, checksums=c["checksums"])
-    assert all(r.status == "converted" for r in results), [r.message for r in results]
+    with contextlib.chdir(cwd):
+        for args in commands:
+            assert main([*args, "--quiet"]) == 0, args
     return cwd
 
 
