@@ -156,7 +156,8 @@ def test_info_interrupted_exits_130(h5_dir: Path, monkeypatch: pytest.MonkeyPatc
 def test_validate_shows_progress_unless_quiet(h5_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["validate", str(h5_dir)]) == 0
     out, err = capsys.readouterr()
-    assert "2/2 files" in err
+    size_kb = sum(p.stat().st_size for p in h5_dir.glob("*.h5")) / 1e3
+    assert f"validated {'━' * 10}" in err and f"{size_kb:.1f}/{size_kb:.1f} kB" in err  # over the bytes hashed
     assert "2 files: 2 valid, 0 invalid" in out
     assert main(["validate", "-q", str(h5_dir)]) == 0
     assert capsys.readouterr() == ("", "")

@@ -22,6 +22,7 @@ from ._common import (
     app,
     detail,
     error,
+    progress_bytes,
     progress_messages,
     quiet,
     say,
@@ -313,14 +314,15 @@ def validate(dest: Path, checksums: bool) -> None:
     from ..h5.validate import validate_file
 
     files = h5_files([dest], "validate")
-    progress = progress_messages()
+    progress = progress_bytes()
     bad = 0
     try:
-        task = add_task(progress, "validating", len(files), unit="file" if len(files) == 1 else "files")
-        for path in files:
-            progress.update(task, description=f"validating {path.name}")
-            problems = validate_file(path, deep=checksums)
-            progress.advance(task)
+        total = sum(p.stat().st_size for p in files)
+        progress.start()
+        task = progress.add_task("validating", total=total)
+        for i, path in enumerate(files, 1):
+            progress.update(task, description=f"validating {path.name} ({i} of {len(files)})")
+            problems = validate_file(path, deep=checksums, on_bytes=lambda n: progress.advance(task, n))
             bad += bool(problems)
             if problems:
                 click.echo(f"INVALID {path}")

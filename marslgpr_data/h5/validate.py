@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ def write_checksum(path: Path, digest: str) -> None:
     write_atomically(sidecar(path), f"{digest}  {path.name}\n".encode())
 
 
-def check_sidecar(path: Path) -> list[str]:
+def check_sidecar(path: Path, on_bytes: Callable[[int], None] | None = None) -> list[str]:
     checksum = sidecar(path)
     if not checksum.is_file():
         return [f"{path}: no {checksum.name}: the conversion did not finish; convert it again"]
@@ -34,7 +35,7 @@ def check_sidecar(path: Path) -> list[str]:
     except (OSError, UnicodeDecodeError, IndexError):
         return [f"{path}: {checksum.name} is empty or unreadable: the conversion did not finish; convert it again"]
     try:
-        actual = sha256(path)
+        actual = sha256(path, on_bytes=on_bytes)
     except OSError as exc:
         return [f"{path}: cannot be read ({exc.strerror or exc}); check it, or convert it again"]
     if actual != expected:
@@ -77,18 +78,24 @@ def _check_datasets(f: SequenceFile) -> list[str]:
 
 
 def validate_file(
-    path: Path, *, check_sources: bool = True, with_sidecar: bool = True, deep: bool = False
+    path: Path,
+    *,
+    check_sources: bool = True,
+    with_sidecar: bool = True,
+    deep: bool = False,
+    on_bytes: Callable[[int], None] | None = None,
 ) -> list[str]:
     """Problems found in one sequence file (an empty list means it is valid); never raises for a damaged file.
 
     Reads every dataset, so each chunk's fletcher32 checksum is verified, and every attribute;
     checks dtypes, shapes and row counts against the schema, that stamps are finite and
-    increasing, the file against its ``.sha256``, and (``check_sources``) that the sources still
+    increasing, the file against its ``.sha256`` (``on_bytes`` is told the bytes hashed), and
+    (``check_sources``) that the sources still
     match their recorded size and time (``deep``: their sha256 too). A file HDF5 cannot read (a
     header failing its checksum, a chunk failing fletcher32) is one problem, not an exception.
     """
     path = Path(path)
-    problems = check_sidecar(path) if with_sidecar else []
+    problems = check_sidecar(path, on_bytes) if with_sidecar else []
     try:
         with SequenceFile(path) as f:
             problems += _check_datasets(f)
