@@ -2,8 +2,10 @@
 
 The first SIGINT raises ``KeyboardInterrupt`` as usual and is remembered: one that a library
 swallows (Python ignores an exception raised inside a ``__del__``, and h5py and rosbags run
-cleanup there) is raised again at the next ``checkpoint()`` of a long loop. Cleanup then runs
-(partial outputs removed, workers stopped). A second SIGINT exits at once with status 130.
+cleanup there, and in weakref callbacks) is raised again at the next ``checkpoint()`` of a long
+loop, and Python's "Exception ignored in ..." report of it is not printed: the interrupt is not
+lost, so the user sees one ``interrupted`` line, not a traceback. Cleanup then runs (partial
+outputs removed, workers stopped). A second SIGINT exits at once with status 130.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from types import FrameType
@@ -43,8 +46,17 @@ def handling_sigint() -> Iterator[None]:
         return
     _requested.clear()
     previous = signal.signal(signal.SIGINT, _on_sigint)
+    previous_hook = sys.unraisablehook
+
+    def quiet_about_remembered_interrupts(report: sys.UnraisableHookArgs) -> None:
+        if report.exc_type is KeyboardInterrupt and _requested.is_set():
+            return  # raised again by the next checkpoint()
+        previous_hook(report)
+
+    sys.unraisablehook = quiet_about_remembered_interrupts
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = previous_hook
         _requested.clear()

@@ -286,3 +286,19 @@ def test_a_ctrl_c_swallowed_by_a_library_is_raised_again_at_the_next_checkpoint(
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
     assert run.returncode == 7, run.stderr
+    # Python reports what it ignored ("Exception ignored in ... Traceback"); the interrupt is not
+    # lost, so the report would only be noise in front of the one `interrupted` line.
+    assert "Traceback" not in run.stderr and "Exception ignored" not in run.stderr, run.stderr
+
+
+def test_other_exceptions_ignored_in_a_finalizer_are_still_reported() -> None:
+    code = (
+        "from marslgpr_data import interrupt\n"
+        "class Broken:\n"
+        "    def __del__(self):\n"
+        "        raise RuntimeError('a real bug in a finalizer')\n"
+        "with interrupt.handling_sigint():\n"
+        "    Broken()\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert "a real bug in a finalizer" in run.stderr
