@@ -26,7 +26,7 @@ from ..h5 import SCHEMA, open_sequence
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .sequence_dataset import TARGETS, Root, SequenceDataset, converted_sequences
-from .windows import check_window
+from .windows import check_window, whole_number
 
 if importlib.util.find_spec("lightning") is not None:
     from lightning.pytorch import LightningDataModule as _Base
@@ -49,12 +49,6 @@ FORWARDED = tuple(
     name for name in list(inspect.signature(SequenceDataset.__init__).parameters)[1:] if name not in PER_STAGE + OWN
 )
 """The other SequenceDataset options, passed through ``**dataset_kwargs`` to every dataset."""
-
-
-def _whole(parameter: str, value: object, least: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
-        raise ParameterError(parameter, f"must be a whole number of at least {least}, not {value!r}")
-    return int(value)
 
 
 def check_val_sequences(val: object) -> int | float | list[str]:
@@ -164,9 +158,9 @@ class MarsLGPRDataModule(_Base):
                     name, f"is not an option of MarsLGPRDataModule nor of SequenceDataset ({', '.join(FORWARDED)})"
                 )
         self.root = Path(root) if isinstance(root, str | Path) else [Path(p) for p in root]
-        self.batch_size = _whole("batch_size", batch_size, 1)
-        self.num_workers = _whole("num_workers", num_workers, 0)
-        self.seed = _whole("seed", seed, 0)
+        self.batch_size = whole_number("batch_size", batch_size, 1)
+        self.num_workers = whole_number("num_workers", num_workers, 0)
+        self.seed = whole_number("seed", seed, 0)
         self.window, self.stride, _ = check_window(window, stride, dataset_kwargs.get("max_gap_s", 1.0))
         self.val_sequences = check_val_sequences(val_sequences)
         resolve_filters(filters).check((self.window, SCHEMA["gpr/traces"].tail[0]))

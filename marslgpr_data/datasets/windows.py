@@ -9,18 +9,19 @@ import numpy as np
 from ..errors import ParameterError
 
 
-def _count(parameter: str, value: object) -> int:
+def whole_number(parameter: str, value: object, least: int = 1) -> int:
+    """``value`` as an int of at least ``least``; ``ParameterError`` naming ``parameter`` otherwise."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ParameterError(parameter, f"must be a whole number of traces, not {value!r}")
-    if value < 1:
-        raise ParameterError(parameter, f"must be at least 1, not {value}")
+        raise ParameterError(parameter, f"must be a whole number, not {value!r}")
+    if value < least:
+        raise ParameterError(parameter, f"must be at least {least}, not {value}")
     return int(value)
 
 
 def check_window(window: object, stride: object = 1, max_gap_s: object = 1.0) -> tuple[int, int, float]:
     """``window`` and ``stride`` as whole numbers of at least 1, ``max_gap_s`` as a positive
     number of seconds; ``ParameterError`` naming the first that is not."""
-    window, stride = _count("window", window), _count("stride", stride)
+    window, stride = whole_number("window", window), whole_number("stride", stride)
     if isinstance(max_gap_s, bool) or not isinstance(max_gap_s, numbers.Real) or not max_gap_s > 0:
         raise ParameterError("max_gap_s", f"must be a positive number of seconds, not {max_gap_s!r}")
     return window, stride, float(max_gap_s)
