@@ -14,7 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..bags.formats import FORMAT_PREFERENCE
-from ..errors import DataError, ParameterError, UsageError
+from ..errors import DataError, UsageError
 from ..platform import HUSKY
 from ..words import plural
 from ._common import (
@@ -105,13 +105,9 @@ def convert(
 
     if scheduler is not None and workers != 1:
         raise UsageError("give either --workers or --scheduler, not both")
-    try:
-        platform = dataclasses.replace(HUSKY, wheel_radius=wheel_radius, wheel_separation=wheel_separation)
-        params = ConvertParams(gpr_bound_mv=gpr_bound, stack=stack, keep_raw=keep_raw, platform=platform)
-    except ParameterError:
-        raise  # main names the flag
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    platform = dataclasses.replace(HUSKY, wheel_radius=wheel_radius, wheel_separation=wheel_separation)
+    # A bad value is a ParameterError; main names its flag.
+    params = ConvertParams(gpr_bound_mv=gpr_bound, stack=stack, keep_raw=keep_raw, platform=platform)
     sequences = [n.strip() for item in names for n in item.split(",") if n.strip()]
     progress = progress_messages()
     tasks: dict[str, Any] = {}

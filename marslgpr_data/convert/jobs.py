@@ -64,12 +64,11 @@ def source_files(job: ConvertJob) -> list[Path]:
     return files
 
 
-def provenance(job: ConvertJob, digests: list[str | None] | None = None) -> Provenance:
+def provenance(job: ConvertJob) -> Provenance:
     """What a file converted by ``job`` records of its making, before the conversion's own
-    counts and warnings: sources (size, time, and ``digests`` when given), parameters, topics."""
+    counts, warnings and source sha256: sources (size, time), parameters, topics."""
     files = source_files(job)
     root = Provenance.root_of(files)
-    digests = digests or [None] * len(files)
     return Provenance(
         dataset=job.dataset,
         split=job.split,
@@ -78,7 +77,7 @@ def provenance(job: ConvertJob, digests: list[str | None] | None = None) -> Prov
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         source_format=str(job.bag.format),
         source_root=str(root),
-        sources=tuple(Source.of(p, root, d) for p, d in zip(files, digests, strict=True)),
+        sources=tuple(Source.of(p, root) for p in files),
         parameters=job.params.to_dict(),
         topics=job.topics.to_dict(),
         checksums=job.checksums,
