@@ -9,6 +9,7 @@ fletcher32 checksums, so a flipped byte is caught on read.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Mapping
@@ -335,9 +336,10 @@ class SequenceFile:
             raise self._corrupt("the attribute list", exc) from None
         return {key: self._attribute(key) for key in keys}
 
-    @property
+    @functools.cached_property
     def provenance(self) -> Provenance:
-        """How the file was made, typed; ``DataError`` if an attribute is not what the converter writes."""
+        """How the file was made, typed (decoded once: the file is open read-only); ``DataError``
+        if an attribute is not what the converter writes."""
         return Provenance.from_attrs(self.attrs, self.path)
 
     @property

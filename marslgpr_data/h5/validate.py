@@ -90,9 +90,9 @@ def validate_file(
     Reads every dataset, so each chunk's fletcher32 checksum is verified, and every attribute;
     checks dtypes, shapes and row counts against the schema, that stamps are finite and
     increasing, the file against its ``.sha256`` (``on_bytes`` is told the bytes hashed), and
-    (``check_sources``) that the sources still
-    match their recorded size and time (``deep``: their sha256 too). A file HDF5 cannot read (a
-    header failing its checksum, a chunk failing fletcher32) is one problem, not an exception.
+    (``check_sources``) that the sources still match their record (see ``Source.change``;
+    ``deep`` hashes every source that has a recorded sha256). A file HDF5 cannot read (a header
+    failing its checksum, a chunk failing fletcher32) is one problem, not an exception.
     """
     path = Path(path)
     problems = check_sidecar(path, on_bytes) if with_sidecar else []
