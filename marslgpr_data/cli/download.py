@@ -186,9 +186,9 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     try:
         write_manifest(built, directory / MANIFEST_NAME)
     except OSError as exc:
-        raise OutputError(f"{directory / 'manifest.json'}: cannot write ({exc.strerror or exc})") from None
+        raise OutputError(f"{directory / MANIFEST_NAME}: cannot write ({exc.strerror or exc})") from None
     files = [f for s in built.sequences for f in s.files]
     say(
-        f"wrote {directory / 'manifest.json'}: {plural(len(built.sequences), 'sequence')}, "
+        f"wrote {directory / MANIFEST_NAME}: {plural(len(built.sequences), 'sequence')}, "
         f"{plural(len(files), 'file')}, {human_bytes(sum(f.size or 0 for f in files))}"
     )
