@@ -12,10 +12,12 @@ from marslgpr_data.catalogue import (
     FileEntry,
     build_manifest,
     load_manifest,
+    parse_manifest,
     published_bytes,
     write_manifest,
 )
 from marslgpr_data.cli import main
+from marslgpr_data.errors import ConfigError
 from marslgpr_data.synth import SynthConfig, synthesize
 
 
@@ -60,3 +62,62 @@ def test_build_reports_the_bytes_it_hashes(synthetic: Path) -> None:
     built = build_manifest(synthetic, None, on_bytes=seen.append)
     total = sum(f.size or 0 for s in built.sequences for f in s.files)
     assert sum(seen) == total == published_bytes(synthetic)
+
+
+DRIVE_FILE = {
+    "path": "A.0/a.zip",
+    "size": None,
+    "sha256": None,
+    "kind": "archive",
+    "url": "https://drive.google.com/uc?export=download&id=x",
+    "page": "https://drive.google.com/file/d/x/view",
+    "published_size": {"value": 596.4, "unit": "MB", "rounded_to": 0.1},
+}
+
+
+def _one_file(entry: dict) -> dict:
+    return {"format_version": 1, "dataset": "d", "mirrors": [], "sequences": [{"name": "A.0", "files": [entry]}]}
+
+
+def test_a_files_own_url_page_and_published_size_round_trip(tmp_path: Path) -> None:
+    raw = _one_file(DRIVE_FILE)
+    (entry,) = parse_manifest(raw, "m.json").sequences[0].files
+    assert entry.url == DRIVE_FILE["url"] and entry.page == DRIVE_FILE["page"] and entry.crc_checked
+    assert str(entry.published_size) == "596.4 MB" and entry.size_about == 596_400_000
+    write_manifest(parse_manifest(raw, "m.json"), tmp_path / "m.json")
+    assert json.loads((tmp_path / "m.json").read_text())["sequences"][0]["files"] == [DRIVE_FILE]
+    plain = {"path": "s/a.bag", "size": 3, "sha256": "0" * 64, "kind": "bag"}
+    write_manifest(parse_manifest(_one_file(plain), "m.json"), tmp_path / "plain.json")
+    assert json.loads((tmp_path / "plain.json").read_text())["sequences"][0]["files"] == [plain]
+
+
+def test_a_published_size_stands_for_either_reading_of_its_unit_within_one_step() -> None:
+    (entry,) = parse_manifest(_one_file(DRIVE_FILE), "m.json").sequences[0].files
+    size = entry.published_size
+    assert size is not None
+    assert size.ranges() == [(596_300_000, 596_500_000), (int(596.3 * 2**20), 625_475_584)]
+    assert [entry.size_fits(n) for n in (596_300_000, 596_500_000, 596_500_001, 625_400_000, 610_000_000)] == [
+        True,
+        True,
+        False,
+        True,
+        False,
+    ]
+    assert entry.size_at_most == 625_475_584
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("url", "ftp://example.org/a.zip", "url must be an http"),
+        ("page", 7, "page must be an http"),
+        ("published_size", {"value": "596.4", "unit": "MB", "rounded_to": 0.1}, "published_size must be"),
+        ("published_size", {"value": 596.4, "unit": "MiB", "rounded_to": 0.1}, "published_size must be"),
+        ("published_size", {"value": 596.4, "unit": "MB", "rounded_to": 0}, "published_size must be"),
+        ("published_size", {"value": True, "unit": "MB", "rounded_to": 0.1}, "published_size must be"),
+        ("published_size", 596.4, "published_size must be"),
+    ],
+)
+def test_bad_optional_file_fields_are_refused(field: str, value: object, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        parse_manifest(_one_file({**DRIVE_FILE, field: value}), "m.json")

@@ -328,16 +328,16 @@ def test_shipped_manifests_say_what_is_not_published(tmp_path: Path, capsys: pyt
 def test_the_unpublished_message_says_the_data_is_not_listed_here(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """CMU-GPR is published by its authors: the message says this manifest does not list it,
-    what to give instead, and is the one docs/download.md quotes."""
-    assert main(["download", "--dataset", "cmu-gpr", "--dest", str(tmp_path), "--sequences", "A.1"]) == 1
+    """A sequence whose files a manifest does not list (MarsLGPR's test sequences): the message
+    says this manifest does not list them, what to give instead, and is the one docs/download.md quotes."""
+    assert main(["download", "--dataset", "marslgpr", "--dest", str(tmp_path), "--sequences", "01-12-17-01-44"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line.startswith("error: A.1: its files are not listed in the cmu-gpr manifest")
+    assert line.startswith("error: 01-12-17-01-44: its files are not listed in the marslgpr manifest")
     assert "published yet" not in line and "--mirror URL" in line and "manifest file" in line
     docs = " ".join((Path(__file__).parents[1] / "docs" / "download.md").read_text().split())
     quoted = re.search(r"`error: SEQUENCE: (.*?)`", docs)
     assert quoted is not None
-    assert quoted.group(1).replace("DATASET", "cmu-gpr") in line
+    assert quoted.group(1).replace("DATASET", "marslgpr") in line
 
 
 def test_a_416_answer_restarts_the_file_cleanly(server: FileServer, tmp_path: Path) -> None:

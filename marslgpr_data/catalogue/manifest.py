@@ -1,6 +1,7 @@
 """Dataset manifests: what a dataset is, its sequences and splits, and every file with its
-size and sha256. One JSON file per dataset in ``manifests/``; format documented in
-``docs/download.md``. What is not known is left ``null`` and the downloader says so.
+size and sha256 (or, where only that is published, its rounded size), and where to fetch it
+when it has no common base URL. One JSON file per dataset in ``manifests/``; format
+documented in ``docs/download.md``. What is not known is left ``null`` and the downloader says so.
 
 Every layer reads manifests (convert for a sequence's split, datasets for splits, synth and
 ``manifest build`` to write one, download for what to fetch), so this module imports nothing
@@ -10,9 +11,11 @@ but the package's base (errors, resources, checksums, atomic).
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from decimal import Decimal
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -35,6 +38,8 @@ SPLITS = ("train", "test")
 
 ARCHIVE_SUFFIXES = (".zip", ".tar.gz", ".tgz")
 """Files of kind ``archive``: the formats ``download`` unpacks."""
+SIZE_UNITS = {"kB": 1, "MB": 2, "GB": 3}
+"""Units of a published size, with their power: ``MB`` is 1000**2 or 1024**2 bytes, whichever the publisher meant."""
 
 
 def file_kind(path: PurePosixPath | Path) -> str:
@@ -54,16 +59,96 @@ def file_kind(path: PurePosixPath | Path) -> str:
 
 
 @dataclass(frozen=True)
+class PublishedSize:
+    """A size as its publisher printed it, rounded (``596.4 MB``), for a file whose byte count is not published."""
+
+    value: Decimal
+    unit: str
+    """A key of ``SIZE_UNITS``."""
+    rounded_to: Decimal
+    """The rounding step, in ``unit`` (0.1: one decimal shown)."""
+
+    def __str__(self) -> str:
+        return f"{self.value} {self.unit}"
+
+    def ranges(self) -> list[tuple[int, int]]:
+        """The byte counts it can stand for: one step either way (whether the publisher rounded
+        up, down or to the nearest), under each reading of the unit (powers of 1000 and of 1024)."""
+        power = SIZE_UNITS[self.unit]
+        low, high = self.value - self.rounded_to, self.value + self.rounded_to
+        return [(max(0, math.floor(low * base**power)), math.ceil(high * base**power)) for base in (1000, 1024)]
+
+    def matches(self, size: int) -> bool:
+        return any(low <= size <= high for low, high in self.ranges())
+
+    def explained(self) -> str:
+        """The size and how it is compared, in words."""
+        power = SIZE_UNITS[self.unit]
+        return (
+            f"{self} (within {self.rounded_to} {self.unit} either way, "
+            f"1 {self.unit} read as {1000**power} or {1024**power} bytes)"
+        )
+
+    @property
+    def most(self) -> int:
+        return max(high for _, high in self.ranges())
+
+    @property
+    def about(self) -> int:
+        """The byte count it stands for under the decimal reading: for totals and progress, never for checks."""
+        return int(self.value * 1000 ** SIZE_UNITS[self.unit])
+
+    def to_json(self) -> dict[str, Any]:
+        return {"value": float(self.value), "unit": self.unit, "rounded_to": float(self.rounded_to)}
+
+
+@dataclass(frozen=True)
 class FileEntry:
     path: str
     """Relative POSIX path below the destination (and below each mirror's base URL)."""
     size: int | None
     sha256: str | None
     kind: str
+    url: str | None = None
+    """Where this file is fetched from, before any mirror: for a file with no common base URL (on Google Drive)."""
+    page: str | None = None
+    """A web page where a person can get the file in a browser (named when a download needs one)."""
+    published_size: PublishedSize | None = None
+    """The publisher's rounded size, where the exact ``size`` is not known."""
 
     @property
-    def known(self) -> bool:
+    def pinned(self) -> bool:
+        """Its size and sha256 are known: it is verified exactly."""
         return self.size is not None and self.sha256 is not None
+
+    @property
+    def crc_checked(self) -> bool:
+        """Without a sha256 it is still verifiable: a zip archive (each member carries a CRC) of a
+        known or published size."""
+        has_size = self.size is not None or self.published_size is not None
+        return self.sha256 is None and self.kind == "archive" and self.path.lower().endswith(".zip") and has_size
+
+    def size_fits(self, size: int | None) -> bool:
+        """``size`` is this file's: its exact size, or one its published size can stand for."""
+        if size is None:
+            return False
+        if self.size is not None:
+            return size == self.size
+        return self.published_size is not None and self.published_size.matches(size)
+
+    @property
+    def size_at_most(self) -> int:
+        """The most bytes it may have (0 if no size is known at all)."""
+        if self.size is not None:
+            return self.size
+        return self.published_size.most if self.published_size else 0
+
+    @property
+    def size_about(self) -> int:
+        """Its size, or about it (the published size): for totals and progress bars."""
+        if self.size is not None:
+            return self.size
+        return self.published_size.about if self.published_size else 0
 
     @classmethod
     def describe(cls, path: Path, root: Path, on_bytes: Callable[[int], None] | None = None) -> FileEntry:
@@ -147,6 +232,33 @@ def _require_few(sequences: list[Any], source: str) -> None:
             )
 
 
+def _web_address(value: Any, source: str, what: str) -> str | None:
+    _require(
+        value is None or (isinstance(value, str) and value.startswith(("http://", "https://"))),
+        source,
+        f"{what} must be an http(s) URL or null",
+    )
+    return value
+
+
+def _number(value: Any) -> Decimal | None:
+    """A JSON number as the decimal it was written as (596.4, not 596.39999...); None if it is none."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return Decimal(str(value))
+
+
+def _published_size(raw: Any, source: str, path: str) -> PublishedSize | None:
+    if raw is None:
+        return None
+    what = f"{path}: published_size must be {{'value': N, 'unit': {'|'.join(SIZE_UNITS)}, 'rounded_to': STEP}} or null"
+    _require(isinstance(raw, dict), source, what)
+    value, step, unit = _number(raw.get("value")), _number(raw.get("rounded_to")), raw.get("unit")
+    _require(value is not None and value > 0 and step is not None and step > 0 and unit in SIZE_UNITS, source, what)
+    assert value is not None and step is not None
+    return PublishedSize(value, unit, step)
+
+
 def parse_manifest(raw: Any, source: str) -> Manifest:
     _require(isinstance(raw, dict), source, "a manifest is a JSON object")
     _require(
@@ -199,7 +311,9 @@ def parse_manifest(raw: Any, source: str) -> Manifest:
                 f"{path}: sha256 must be 64 lowercase hex digits or null",
             )
             _require(kind in FILE_KINDS, source, f"{path}: kind must be one of {', '.join(FILE_KINDS)}")
-            files.append(FileEntry(path, size, digest, kind))
+            url, page = (_web_address(entry.get(key), source, f"{path}: {key}") for key in ("url", "page"))
+            published = _published_size(entry.get("published_size"), source, path)
+            files.append(FileEntry(path, size, digest, kind, url, page, published))
         extra = {k: v for k, v in seq.items() if k not in ("name", "split", "files")}
         sequences.append(SequenceEntry(name, split, tuple(files), extra))
     folders = {str(parent) for path in paths for parent in PurePosixPath(path).parents}
@@ -263,12 +377,23 @@ def manifest_to_json(manifest: Manifest) -> dict[str, Any]:
             {
                 "name": s.name,
                 "split": s.split,
-                "files": [{"path": f.path, "size": f.size, "sha256": f.sha256, "kind": f.kind} for f in s.files],
+                "files": [_file_json(f) for f in s.files],
                 **s.info,
             }
             for s in manifest.sequences
         ],
     }
+
+
+def _file_json(entry: FileEntry) -> dict[str, Any]:
+    """A file's fields; the optional ones (``url``, ``page``, ``published_size``) only where set."""
+    written: dict[str, Any] = {"path": entry.path, "size": entry.size, "sha256": entry.sha256, "kind": entry.kind}
+    optional = {
+        "url": entry.url,
+        "page": entry.page,
+        "published_size": entry.published_size.to_json() if entry.published_size else None,
+    }
+    return written | {k: v for k, v in optional.items() if v is not None}
 
 
 def write_manifest(manifest: Manifest, path: Path) -> None:

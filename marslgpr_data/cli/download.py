@@ -1,4 +1,4 @@
-"""`marslgpr-data download` and `manifest build`: datasets from their mirrors."""
+"""`marslgpr-data download`, `manifest build` and `manifest pin`: datasets from their mirrors."""
 
 from __future__ import annotations
 
@@ -32,7 +32,11 @@ stdout = Console()
 @click.option("--split", type=click.Choice(SPLITS), help="Only the sequences of this split.")
 @click.option("--jobs", default=4, show_default=True, help="Files fetched in parallel.")
 @click.option("--dry-run", is_flag=True, help="Show what would be fetched and the total; fetch nothing.")
-@click.option("--verify-only", is_flag=True, help="Re-check size and sha256 of what is on disk; fetch nothing.")
+@click.option(
+    "--verify-only",
+    is_flag=True,
+    help="Re-check size and sha256 of what is on disk (a zip with no published sha256: size, CRCs); fetch nothing.",
+)
 def download(
     dataset: str | None,
     mirror: str | None,
@@ -45,10 +49,14 @@ def download(
 ) -> None:
     """Download a dataset's sequences into --dest: resumable, verified, parallel.
 
-    Each file streams into NAME.part and resumes where it stopped (HTTP Range, checked against
-    the server's ETag or Last-Modified); its size and sha256 are verified before it is renamed
-    into place. Files already present and verified are skipped; connection errors and 5xx are
-    retried with backoff, then the next mirror is tried. Ctrl-C stops at once, keeping each
+    Each file comes from its own URL (cmu-gpr: Google Drive, whose confirmation page is passed)
+    or from the mirrors. It streams into NAME.part and resumes where it stopped (HTTP Range,
+    checked against the server's ETag or Last-Modified); its size and sha256 are verified before
+    it is renamed into place. A zip without a published sha256 (cmu-gpr) is checked by its
+    published size and every member's CRC only; `manifest pin` then records its sha256. A web
+    page instead of the file (a used-up Drive quota, a sign-in page) is never kept: the error
+    says what to do. Files already present and verified are skipped; connection errors and 5xx
+    are retried with backoff, then the next mirror is tried. Ctrl-C stops at once, keeping each
     unfinished NAME.part for the next run to resume. Exit codes: 0 done, 1 a file failed (or
     another download holds --dest), 2 a wrong command line, 130 interrupted.
     """
@@ -63,7 +71,21 @@ def download(
 
 
 def _problem(outcome: Any) -> None:
-    stdout.print(f"{outcome.status}: {outcome.path}: {outcome.message}", markup=False)
+    stdout.print(f"{outcome.status}: {outcome.path}: {outcome.message}", markup=False, highlight=False, soft_wrap=True)
+
+
+def _say_crc_only(summary: Any) -> None:
+    """Say which files were accepted without a sha256, and how to pin one."""
+    accepted = summary.crc_only
+    if accepted:
+        say(
+            f"{plural(len(accepted), 'file')} checked by size and CRC only (no sha256 is published); "
+            "`marslgpr-data manifest pin` writes a manifest with the sha256 of what was received"
+        )
+
+
+def _size(entry: Any) -> str:
+    return human_bytes(entry.size) if entry.size is not None else f"{entry.published_size} (as published)"
 
 
 def _verify_only(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
@@ -81,11 +103,12 @@ def _verify_only(dataset: str | None, dest: Path, select: dict[str, Any]) -> Non
         stop(progress)
     for o in summary.outcomes:
         if o.status is FileStatus.OK:
-            detail(f"ok: {o.path}")
+            detail(f"ok: {o.path}" + (" (size and CRC only)" if o.crc_only else ""))
         else:
             _problem(o)
     ok = summary.count(FileStatus.OK)
     say(f"{plural(len(summary.outcomes), 'file')}: {ok} ok, {len(summary.failed)} missing, corrupt or unpublished")
+    _say_crc_only(summary)
     if summary.failed:
         raise click.exceptions.Exit(1)
 
@@ -101,9 +124,11 @@ def _dry_run(dataset: str | None, dest: Path, select: dict[str, Any]) -> None:
         table.add_column(column)
     for task in the_plan.tasks:
         state = check_on_disk(task, record, verify=False)
-        table.add_row(task.entry.path, human_bytes(task.entry.size or 0), str(state))
+        table.add_row(task.entry.path, _size(task.entry), str(state))
     stdout.print(table)
-    say(f"{plural(len(the_plan.tasks), 'file')}, {human_bytes(the_plan.total_bytes)} in all")
+    total = human_bytes(the_plan.total_bytes)
+    rounded = "" if the_plan.exact else " (some sizes only as published, rounded)"
+    say(f"{plural(len(the_plan.tasks), 'file')}, {'' if the_plan.exact else 'about '}{total} in all{rounded}")
     for o in the_plan.unpublished:
         _problem(o)
     if the_plan.unpublished:
@@ -125,7 +150,7 @@ def _download(dataset: str | None, dest: Path, jobs: int, select: dict[str, Any]
     def on_bytes(task: Any, done: int) -> None:
         key = task.entry.path
         if key not in files:
-            files[key] = [progress.add_task(f"  {key}", total=task.entry.size), 0]
+            files[key] = [progress.add_task(f"  {key}", total=task.entry.size_about or None), 0]
         tid, last = files[key]
         progress.update(tid, completed=done)
         progress.advance(overall[0], done - last)
@@ -149,6 +174,7 @@ def _download(dataset: str | None, dest: Path, jobs: int, select: dict[str, Any]
         f"{plural(len(summary.outcomes), 'file')}: downloaded {got} ({summary.count(FileStatus.RESUMED)} resumed), "
         f"skipped {summary.count(FileStatus.SKIPPED)} (present and verified), failed {len(summary.failed)}"
     )
+    _say_crc_only(summary)
     for o in summary.failed:
         stderr.print(f"error: {o.path}: {o.message}", markup=False, highlight=False, soft_wrap=True)
     if summary.failed:
@@ -157,7 +183,7 @@ def _download(dataset: str | None, dest: Path, jobs: int, select: dict[str, Any]
 
 @app.group()
 def manifest() -> None:
-    """Dataset manifests: build one for a directory of files (to host a mirror)."""
+    """Dataset manifests: build one for a directory of files (to host a mirror), pin one to what was downloaded."""
 
 
 @manifest.command("build")
@@ -191,4 +217,37 @@ def manifest_build(directory: Path, base_url: str | None, dataset_name: str | No
     say(
         f"wrote {directory / MANIFEST_NAME}: {plural(len(built.sequences), 'sequence')}, "
         f"{plural(len(files), 'file')}, {human_bytes(sum(f.size or 0 for f in files))}"
+    )
+
+
+@manifest.command("pin")
+@click.option("--dataset", required=True, metavar="NAME|MANIFEST", help="A shipped dataset or a manifest file.")
+@click.option(
+    "--dest",
+    required=True,
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    help="The directory the dataset was downloaded into.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The manifest file to write (never the shipped manifest, nor the one read).",
+)
+def manifest_pin(dataset: str, dest: Path, out: Path) -> None:
+    """Write --out: the --dataset manifest with the exact size and sha256 of each file
+    downloaded into --dest whose sha256 the manifest lacks.
+
+    The sizes and sha256 are those recorded when the files were downloaded and checked (by
+    size and CRC only); a file changed since, or not downloaded, is left as it was, with a
+    warning. Download with `--dataset OUT` later and every pinned file is verified exactly.
+    """
+    from ..download import pin
+
+    result = pin(dataset, dest, out)
+    for path, why in result.left:
+        warn(f"{path}: not pinned: {why}")
+    say(
+        f"wrote {out}: {plural(len(result.pinned), 'file')} pinned (exact size and sha256), "
+        f"{len(result.left)} still without a sha256"
     )

@@ -5,8 +5,21 @@ The manifests themselves (reading, writing, building one for a mirror) are ``mar
 
 from .fetch import RetryPolicy
 from .outcomes import FileOutcome, FileStatus, Summary
+from .pinning import Pinned, pin
 from .planning import Plan, plan
 from .run import download
 from .verification import DiskState, verify
 
-__all__ = ["DiskState", "FileOutcome", "FileStatus", "Plan", "RetryPolicy", "Summary", "download", "plan", "verify"]
+__all__ = [
+    "DiskState",
+    "FileOutcome",
+    "FileStatus",
+    "Pinned",
+    "Plan",
+    "RetryPolicy",
+    "Summary",
+    "download",
+    "pin",
+    "plan",
+    "verify",
+]

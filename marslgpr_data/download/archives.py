@@ -10,7 +10,9 @@ One function per format behind ``extract_archive``, and the same rules for every
   go through a link, or replace an existing file that the caller does not say this archive
   brought before;
 - every member is checked, then unpacked into a staging directory, then moved into place, so a
-  refused archive leaves nothing behind.
+  refused archive leaves nothing behind;
+- a zip member whose CRC-32 does not match its bytes fails the archive (``zipfile`` checks it
+  as the member is read to its end); ``check_zip`` reads every member for that check alone.
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ _READ_ERRORS = (
 )
 
 
+class UnreadableArchive(DataError):
+    """The archive's bytes are bad (not an archive, a member failing its CRC-32), unlike a
+    refused member, which says nothing against the bytes."""
+
+
 @dataclass(frozen=True)
 class Guard:
     """What an archive may not touch, and what to do just before it touches anything."""
@@ -81,20 +88,40 @@ def extract_archive(archive: Path, dest: Path, guard: Guard | None = None) -> li
 
 def extract_zip(archive: Path, dest: Path, guard: Guard | None = None) -> list[Path]:
     guard = guard or Guard()
-    try:
-        zf = zipfile.ZipFile(archive)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise DataError(f"{archive}: not a readable zip archive ({exc})") from None
-    with zf:
+    with _open_zip(archive) as zf:
         members = _checked(archive, dest, (_zip_member(archive, info) for info in zf.infolist()), guard)
         return _unpack(archive, dest, members, lambda m: zf.open(m.handle), guard)
+
+
+def _open_zip(archive: Path) -> zipfile.ZipFile:
+    try:
+        return zipfile.ZipFile(archive)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise UnreadableArchive(f"{archive}: not a readable zip archive ({exc})") from None
+
+
+def check_zip(archive: Path) -> None:
+    """Read every member of a zip to its end, so each one's CRC-32 is checked; ``DataError``
+    naming the first member that fails."""
+    with _open_zip(archive) as zf:
+        for info in zf.infolist():
+            try:
+                with zf.open(info) as src:
+                    while src.read(CHUNK):
+                        pass
+            except _READ_ERRORS as exc:
+                raise _unreadable(archive, info.filename, exc) from None
+
+
+def _unreadable(archive: Path, member: str, exc: BaseException) -> UnreadableArchive:
+    return UnreadableArchive(f"{archive}: cannot unpack member {member!r} ({exc}); nothing of the archive was unpacked")
 
 
 def _open_tar(archive: Path) -> tarfile.TarFile:
     try:
         return tarfile.open(archive, "r:gz")
     except (*_READ_ERRORS, OSError) as exc:
-        raise DataError(f"{archive}: not a readable tar.gz archive ({exc})") from None
+        raise UnreadableArchive(f"{archive}: not a readable tar.gz archive ({exc})") from None
 
 
 def extract_tar(archive: Path, dest: Path, guard: Guard | None = None) -> list[Path]:
@@ -132,7 +159,7 @@ def _tar_members(archive: Path, tf: tarfile.TarFile) -> Iterator[_Member]:
         except StopIteration:
             return
         except _READ_ERRORS as exc:
-            raise DataError(f"{archive}: cannot unpack ({exc}); download it again or report the mirror") from None
+            raise UnreadableArchive(f"{archive}: cannot unpack ({exc}); nothing of the archive was unpacked") from None
         if info.issym() or info.islnk():
             raise _refuse(archive, info.name, "it is a link")
         if not (info.isreg() or info.isdir()):
@@ -236,7 +263,7 @@ def _copy(
                     raise Cancelled
                 out.write(chunk)
     except _READ_ERRORS as exc:
-        raise DataError(f"{archive}: cannot unpack ({exc}); download it again or report the mirror") from None
+        raise _unreadable(archive, member.name, exc) from None
     except OSError as exc:
         raise OutputError(
             f"{target}: cannot write ({exc.strerror or exc}) while unpacking {archive}; free space and run again"

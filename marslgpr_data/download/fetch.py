@@ -3,8 +3,11 @@
 Bytes stream into ``NAME.part``; its validator (ETag or Last-Modified, and the size) is kept
 in ``NAME.part.json``. A later run resumes with a ``Range`` request only if the server answers
 206 with the matching ``Content-Range`` and the same validator; otherwise the file restarts
-cleanly. The finished file's size and sha256 are checked before it is renamed into place
-(as pooch does); a file that fails the check is deleted, never kept.
+cleanly. A confirmation page on the way (Google Drive's, see ``pages``) is passed; any other
+page is reported, and no page is ever written to the ``.part``. The finished file's size and
+sha256 are checked before it is renamed into place (as pooch does); one of a file whose
+sha256 is not published, its size against the published one. A file that fails the check is
+deleted, never kept.
 """
 
 from __future__ import annotations
@@ -27,11 +30,14 @@ from ..atomic import write_atomically
 from ..catalogue.manifest import FileEntry
 from ..checksums import Cancelled, sha256_state
 from ..errors import DataError, OutputError
+from .pages import MAX_PAGE_BYTES, NotTheFileError, is_page, next_url
 
 CHUNK = 1 << 16
 """Bytes per write: small, so a dropped connection loses little of what arrived."""
 REPORT_EVERY = 1 << 22
 """Progress is reported every 4 MiB: per chunk, a progress display would cost more than the copy."""
+MAX_PAGES = 3
+"""Confirmation pages passed on the way to one file, at most (Drive shows one)."""
 _CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+|\*)")
 
 
@@ -153,6 +159,15 @@ def meta_path(target: Path) -> Path:
     return target.with_name(target.name + ".part.json")
 
 
+@dataclass(frozen=True)
+class Received:
+    """A file fetched and in place: the byte it was resumed at (0: fetched from its start), its size and sha256."""
+
+    offset: int
+    size: int
+    sha256: str
+
+
 def fetch_once(
     session: requests.Session,
     url: str,
@@ -161,9 +176,8 @@ def fetch_once(
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
     transfers: Transfers | None = None,
-) -> int:
-    """One attempt at ``url``; returns the byte the file was resumed at (0: fetched from its
-    start). Raises on failure, ``Cancelled`` once ``transfers`` is cancelled.
+) -> Received:
+    """One attempt at ``url``. Raises on failure, ``Cancelled`` once ``transfers`` is cancelled.
 
     ``on_bytes`` is called with the bytes of this file on disk so far (it may go back to 0
     when a download restarts).
@@ -172,29 +186,87 @@ def fetch_once(
     part, meta = part_path(target), meta_path(target)
     saved = _load_meta(meta, part)  # without a validator a partial file cannot be trusted
     offset = part.stat().st_size if saved is not None else 0
-    if saved is None or not 0 < offset < (entry.size or 0):
+    if saved is None or not 0 < offset < _int_or_zero(entry.size if entry.size is not None else saved.get("size")):
         saved, offset = None, 0
-    response = _request(session, url, policy, transfers, saved, offset)
+    response = _open(session, url, entry, policy, transfers, saved, offset)
     if saved is not None and _is_no_prefix(response, saved, offset, entry.size):
         response.close()  # a second request asks for no range, so this happens once at most
         _start_over(part, meta)
         saved, offset = None, 0
-        response = _request(session, url, policy, transfers, None, 0)
+        response = _open(session, url, entry, policy, transfers, None, 0)
     with response, transfers.track(response):
         _check(response, url)
         resumed = saved is not None and response.status_code == 206
         if not resumed and response.status_code != 200:
             raise RetryableError(f"{url}: unexpected HTTP {response.status_code}")
+        expected = _expected_size(response, url, entry, part, meta)
         if resumed:
             digest, written = sha256_state(part, transfers.cancelled)  # the bytes there, to append to
         else:
-            digest, written = _begin_fresh(response, url, entry, meta)
+            digest, written = _begin_fresh(response, url, expected, meta)
         mode = "ab" if resumed else "wb"
-        written = _stream(response, url, part, mode, digest, written, entry.size, on_bytes, transfers)
+        written = _stream(response, url, part, mode, digest, written, entry.size_at_most, on_bytes, transfers)
     on_bytes(written)
     transfers.check()  # a cut connection may end the body early: that is no failure to retry
-    _put_in_place(url, entry, target, written, digest)
-    return offset if resumed else 0
+    _put_in_place(url, entry, target, written, digest, expected)
+    return Received(offset if resumed else 0, written, digest.hexdigest())
+
+
+def _int_or_zero(value: object) -> int:
+    return value if isinstance(value, int) and not isinstance(value, bool) else 0
+
+
+def _expected_size(response: requests.Response, url: str, entry: FileEntry, part: Path, meta: Path) -> int | None:
+    """The size the body should complete: the listed one, else the one the server announces.
+    An announced size that is not the file's is refused before a byte is read (nothing kept)."""
+    announced = _announced_size(response)
+    if announced is not None and not entry.size_fits(announced):
+        _start_over(part, meta)
+        raise DataError(f"{url}: the server announces {announced} bytes, not {size_wanted(entry)}; nothing was kept")
+    return entry.size if entry.size is not None else announced
+
+
+def _announced_size(response: requests.Response) -> int | None:
+    """The whole file's size as the answer gives it: a 206's ``Content-Range`` total, a 200's ``Content-Length``."""
+    if response.status_code == 206:
+        match = _CONTENT_RANGE.fullmatch(response.headers.get("Content-Range", ""))
+        return int(match.group(3)) if match and match.group(3) != "*" else None
+    length = response.headers.get("Content-Length", "")
+    return int(length) if length.isdigit() else None
+
+
+def _open(
+    session: requests.Session,
+    url: str,
+    entry: FileEntry,
+    policy: RetryPolicy,
+    transfers: Transfers,
+    saved: dict | None,
+    offset: int,
+) -> requests.Response:
+    """The answer that carries the file: redirects followed, confirmation pages passed (each
+    request asking for the same range), ``NotTheFileError`` for a page that is not the file."""
+    response = _request(session, url, policy, transfers, saved, offset)
+    for _ in range(MAX_PAGES):
+        if not is_page(response, entry.path):
+            return response
+        with response, transfers.track(response):
+            body = read_at_most(response, MAX_PAGE_BYTES)
+        url = next_url(response, body)
+        response = _request(session, url, policy, transfers, saved, offset)
+    response.close()
+    raise NotTheFileError(url, "page", f"{MAX_PAGES} confirmation pages in a row")
+
+
+def read_at_most(response: requests.Response, limit: int) -> bytes:
+    """The body, or its first ``limit`` bytes: never more is read, whatever the server sends."""
+    data = bytearray()
+    while len(data) < limit:
+        chunk = response.raw.read(min(CHUNK, limit - len(data)), decode_content=True)
+        if not chunk:
+            break
+        data += chunk
+    return bytes(data)
 
 
 def _request(
@@ -223,7 +295,8 @@ def _request(
 
 def _is_no_prefix(response: requests.Response, saved: dict, offset: int, size: int | None) -> bool:
     """The answer to a range request says the ``.part`` is no prefix of this file: a 416, or a
-    206 whose range or validator is not the one asked for (a 200 is a whole file, fine)."""
+    206 whose range, total or validator is not the one asked for (a 200 is a whole file, fine).
+    ``size`` is the listed size, if the manifest knows it."""
     if response.status_code == 416:
         return True
     if response.status_code != 206:
@@ -233,35 +306,50 @@ def _is_no_prefix(response: requests.Response, saved: dict, offset: int, size: i
         match
         and int(match.group(1)) == offset
         and match.group(3) != "*"
-        and int(match.group(3)) == size
+        and int(match.group(3)) == saved.get("size")
+        and (size is None or saved.get("size") == size)
         and _same_validator(saved, response)
-        and saved.get("size") == size
     )
     return not continues
 
 
-def _begin_fresh(response: requests.Response, url: str, entry: FileEntry, meta: Path) -> tuple[hashlib._Hash, int]:
-    """Record the validator of a body that starts the file; an empty digest to feed it."""
+def _begin_fresh(response: requests.Response, url: str, size: int | None, meta: Path) -> tuple[hashlib._Hash, int]:
+    """Record the validator (and the whole ``size``) of a body that starts the file; an empty digest to feed it."""
     try:
-        _save_meta(meta, {**_validator(response), "size": entry.size, "url": url})
+        _save_meta(meta, {**_validator(response), "size": size, "url": url})
     except OSError as exc:
         raise OutputError(f"{meta}: cannot write ({exc.strerror or exc}); check the destination") from None
     return hashlib.sha256(), 0
 
 
-def _put_in_place(url: str, entry: FileEntry, target: Path, written: int, digest: hashlib._Hash) -> None:
-    """Rename the ``.part`` to ``target`` if its size and sha256 match ``entry``; delete it if not."""
+def _put_in_place(
+    url: str, entry: FileEntry, target: Path, written: int, digest: hashlib._Hash, expected: int | None
+) -> None:
+    """Rename the ``.part`` to ``target`` if it is ``entry``'s file; delete it if not.
+
+    ``expected`` is the size the file should have (listed, or announced by the server): fewer
+    bytes mean the connection closed early, and the ``.part`` is kept to resume."""
     part, meta = part_path(target), meta_path(target)
-    if entry.size is not None and written < entry.size:
-        raise RetryableError(f"{url}: connection closed after {written} of {entry.size} bytes")
-    if written != entry.size or digest.hexdigest() != entry.sha256:
+    if expected is not None and written < expected:
+        raise RetryableError(f"{url}: connection closed after {written} of {expected} bytes")
+    if entry.pinned and (written != entry.size or digest.hexdigest() != entry.sha256):
         _start_over(part, meta)
         raise DataError(
             f"{url}: got {written} bytes with sha256 {digest.hexdigest()[:12]}..., expected {entry.size} bytes "
             f"with {entry.sha256[:12] if entry.sha256 else '?'}...; the file was not kept (a bad mirror?)"
         )
+    if not entry.size_fits(written):
+        _start_over(part, meta)
+        raise DataError(f"{url}: got {written} bytes, not {size_wanted(entry)}; the file was not kept")
     os.replace(part, target)
     meta.unlink(missing_ok=True)
+
+
+def size_wanted(entry: FileEntry) -> str:
+    """The size a file must have, in words, as a size check compares it."""
+    if entry.size is not None or entry.published_size is None:
+        return f"the listed {entry.size} bytes"
+    return f"the published {entry.published_size.explained()}"
 
 
 def _stream(
@@ -271,11 +359,12 @@ def _stream(
     mode: str,
     digest: hashlib._Hash,
     written: int,
-    size: int | None,
+    most: int,
     on_bytes: Callable[[int], None],
     transfers: Transfers,
 ) -> int:
-    """Append the body to ``part`` (and to ``digest``); the bytes of the file on disk after."""
+    """Append the body to ``part`` (and to ``digest``); the bytes of the file on disk after.
+    Past ``most`` bytes (the most the file may have) the body is left unread."""
     on_bytes(written)
     reported = written
     try:
@@ -288,7 +377,7 @@ def _stream(
                 if written - reported >= REPORT_EVERY:
                     on_bytes(written)
                     reported = written
-                if size is not None and written > size:
+                if written > most:
                     break
     except Cancelled:
         raise
@@ -314,24 +403,28 @@ def fetch(
     policy: RetryPolicy,
     on_bytes: Callable[[int], None],
     transfers: Transfers | None = None,
-) -> int:
-    """Fetch from the first mirror that works: retry connection errors and 5xx with backoff,
-    move on after a 404; a checksum mismatch is final (never retried forever). Once
-    ``transfers`` is cancelled, stop (``Cancelled``) and try nothing more. Returns the byte the
-    last attempt resumed at, as ``fetch_once``."""
+) -> Received:
+    """Fetch from the first URL that works: retry connection errors and 5xx with backoff,
+    move on after a 404 or a page that is not the file; a checksum mismatch is final (never
+    retried forever). Once ``transfers`` is cancelled, stop (``Cancelled``) and try nothing
+    more. If every URL failed and one answered a page, that page's ``NotTheFileError`` is
+    raised (it says most), else a ``DataError``."""
     transfers = transfers or Transfers()
     target.parent.mkdir(parents=True, exist_ok=True)
-    reasons = []
+    reasons: list[Exception] = []
     for url in urls:
         for attempt in range(policy.attempts):
             transfers.check()
             try:
                 return fetch_once(session, url, entry, target, policy, on_bytes, transfers)
-            except NotFoundError as exc:
-                reasons.append(str(exc))
+            except (NotFoundError, NotTheFileError) as exc:
+                reasons.append(exc)
                 break
             except RetryableError as exc:
-                reasons.append(str(exc))
+                reasons.append(exc)
                 if attempt + 1 < policy.attempts and transfers.cancelled.wait(policy.backoff_s * 2**attempt):
                     raise Cancelled from None
-    raise DataError(f"{entry.path}: every mirror failed ({'; '.join(reasons[-3:])})")
+    pages = [r for r in reasons if isinstance(r, NotTheFileError)]
+    if pages:
+        raise pages[-1]
+    raise DataError(f"{entry.path}: every mirror failed ({'; '.join(map(str, reasons[-3:]))})")

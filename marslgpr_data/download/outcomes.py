@@ -31,6 +31,8 @@ class FileOutcome:
     status: FileStatus
     message: str = ""
     size: int = 0
+    crc_only: bool = False
+    """Checked by its size and its zip members' CRCs only: no sha256 is published for it."""
 
 
 @dataclass
@@ -43,3 +45,8 @@ class Summary:
     @property
     def failed(self) -> list[FileOutcome]:
         return [o for o in self.outcomes if o.status in FAILURES]
+
+    @property
+    def crc_only(self) -> list[FileOutcome]:
+        """The files accepted without a sha256 (by size and CRC only)."""
+        return [o for o in self.outcomes if o.crc_only and o.status not in FAILURES]

@@ -2,7 +2,8 @@
 
 The manifest is a shipped dataset's, a manifest file or the ``manifest.json`` a mirror publishes;
 its sequences are chosen by name or split, and a file the manifest cannot say how to fetch
-(no URL, size or sha256) is reported as unpublished rather than planned.
+(no URL) or verify (no size and sha256; for a zip, no size at all) is reported as unpublished
+rather than planned.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import quote
 
 import requests
 import urllib3
@@ -25,7 +27,7 @@ from ..catalogue.manifest import (
 )
 from ..errors import OutputError, ParameterError, UnreachableError, UsageError
 from ..resources import manifests_dir
-from .fetch import CHUNK, new_session, part_path
+from .fetch import new_session, part_path, read_at_most
 from .outcomes import FileOutcome, FileStatus
 
 
@@ -45,7 +47,13 @@ class Plan:
 
     @property
     def total_bytes(self) -> int:
-        return sum(t.entry.size or 0 for t in self.tasks)
+        """The bytes of the files to fetch; about that many where only a rounded size is published (``exact``)."""
+        return sum(t.entry.size_about for t in self.tasks)
+
+    @property
+    def exact(self) -> bool:
+        """Every size is known to the byte."""
+        return all(t.entry.size is not None for t in self.tasks)
 
 
 # A mirror "URL" that is no URL: a wrong argument (exit 2), not a network failure (exit 1).
@@ -63,7 +71,7 @@ def mirror_manifest(url: str) -> Manifest:
                 )
             if response.status_code != 200:
                 raise UnreachableError(f"{where}: HTTP {response.status_code}; the mirror fails now, try again later")
-            data = _read_at_most(response, MAX_MANIFEST_BYTES + 1)
+            data = read_at_most(response, MAX_MANIFEST_BYTES + 1)
     except _BAD_URL as exc:
         raise UsageError(f"{url}: not a mirror URL ({type(exc).__name__}); give http(s)://HOST/PATH") from None
     except (requests.RequestException, urllib3.exceptions.HTTPError) as exc:
@@ -74,17 +82,6 @@ def mirror_manifest(url: str) -> Manifest:
     if not manifest.mirrors:
         manifest = Manifest(manifest.dataset, manifest.sequences, (url.rstrip("/"),), manifest.info, where)
     return manifest
-
-
-def _read_at_most(response: requests.Response, limit: int) -> bytes:
-    """The body, or its first ``limit`` bytes: never more is read, whatever the server sends."""
-    data = bytearray()
-    while len(data) < limit:
-        chunk = response.raw.read(min(CHUNK, limit - len(data)), decode_content=True)
-        if not chunk:
-            break
-        data += chunk
-    return bytes(data)
 
 
 def plan(
@@ -100,7 +97,7 @@ def plan(
         raise ParameterError("dataset", "must be given (marslgpr, cmu-gpr or a manifest file) unless a mirror is")
     if split is not None and split not in SPLITS:
         raise ParameterError("split", f"must be {' or '.join(SPLITS)}, not {split!r}")
-    manifest = _named_manifest(dataset) if dataset is not None else None
+    manifest = named_manifest(dataset) if dataset is not None else None
     if mirror is not None:
         served = mirror_manifest(mirror)
         if manifest is not None and served.dataset != manifest.dataset:
@@ -123,23 +120,29 @@ def plan(
             unpublished.append(FileOutcome(seq.name, FileStatus.UNPUBLISHED, _not_listed(manifest)))
             continue
         for entry in seq.files:
-            if not entry.known:
+            if not (entry.pinned or entry.crc_checked):
                 why = f"its size or sha256 is not in the {manifest.dataset} manifest, so it cannot be verified"
                 unpublished.append(FileOutcome(entry.path, FileStatus.UNPUBLISHED, why))
             else:
                 tasks.append(FileTask(seq.name, entry, dest / entry.path))
-    if tasks and need_urls and not manifest.mirrors:
+    if need_urls and not manifest.mirrors:
         why = f"the {manifest.dataset} manifest lists no mirror URL; give a mirror (mirror=URL, --mirror URL)"
-        unpublished += [FileOutcome(t.entry.path, FileStatus.UNPUBLISHED, why) for t in tasks]
-        tasks = []
+        unpublished += [FileOutcome(t.entry.path, FileStatus.UNPUBLISHED, why) for t in tasks if not t.entry.url]
+        tasks = [t for t in tasks if t.entry.url]
     return Plan(manifest, list(manifest.mirrors), tasks, unpublished)
+
+
+def urls_of(task: FileTask, base_urls: list[str]) -> list[str]:
+    """Where a file is fetched from, in order: its own URL, then each mirror's ``BASE/PATH``."""
+    own = [task.entry.url] if task.entry.url else []
+    return own + [f"{base}/{quote(task.entry.path)}" for base in base_urls]
 
 
 def _not_listed(manifest: Manifest) -> str:
     """Why a sequence whose manifest lists no files cannot be fetched, and what to do instead.
 
-    The shipped manifests list sequences whose files are not recorded (CMU-GPR's are published
-    by its authors, MarsLGPR's not at all): the data may exist, only not here (docs/download.md).
+    A shipped manifest may list sequences whose files are not recorded (MarsLGPR's are not
+    published yet): the data may exist, only not here (docs/download.md).
     """
     homepage = manifest.info.get("homepage")
     where = f"; the dataset's home page: {homepage}" if isinstance(homepage, str) and homepage else ""
@@ -150,7 +153,7 @@ def _not_listed(manifest: Manifest) -> str:
     )
 
 
-def _named_manifest(dataset: str | Path) -> Manifest:
+def named_manifest(dataset: str | Path) -> Manifest:
     """A shipped dataset's manifest or a manifest file; a name that is neither is a bad argument."""
     path = Path(dataset)
     shipped = manifests_dir() / f"{dataset}.json"
@@ -180,6 +183,6 @@ def _needed_bytes(tasks: list[FileTask]) -> int:
     for task in tasks:
         part = part_path(task.target)
         have = part.stat().st_size if part.is_file() else 0
-        size = task.entry.size or 0
+        size = task.entry.size_at_most
         needed += max(0, size - have) * (2 if task.entry.kind == "archive" else 1)  # archives unpack too
     return needed

@@ -14,7 +14,6 @@ import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from pathlib import Path
-from urllib.parse import quote
 
 import requests
 
@@ -22,15 +21,17 @@ from .. import interrupt
 from ..atomic import directory_lock, remove_orphans, write_atomically
 from ..catalogue.manifest import STATE_DIR, FileEntry, Manifest
 from ..checksums import Cancelled
-from ..errors import MarsLGPRError, OutputError, ParameterError
-from .archives import Guard, extract_archive
+from ..errors import DataError, MarsLGPRError, OutputError, ParameterError
+from .archives import Guard, UnreadableArchive, extract_archive
 from .fetch import RetryPolicy, Transfers, fetch, new_session
 from .outcomes import FileOutcome, FileStatus, Summary
-from .planning import FileTask, Plan, check_space, plan
+from .pages import NotTheFileError
+from .planning import FileTask, Plan, check_space, plan, urls_of
 from .verification import DiskState, VerifiedRecord, check_on_disk
 
 GRACE_S = 1.0
 """After Ctrl-C, how long the files in flight get to stop and close their ``.part``."""
+CRC_ONLY = "checked by size and CRC only (no sha256 is published)"
 
 
 def destination_lock(dest: Path) -> AbstractContextManager[None]:
@@ -70,8 +71,10 @@ def _write_marker(path: Path, sha: str | None, files: set[str], complete: bool) 
     write_atomically(path, json.dumps({"sha256": sha, "complete": complete, "files": sorted(files)}).encode())
 
 
-def _extract(task: FileTask, dest: Path, listed: frozenset[Path], stop: threading.Event | None = None) -> None:
-    """Unpack a verified archive once per version of it.
+def _extract(
+    task: FileTask, dest: Path, listed: frozenset[Path], version: str | None, stop: threading.Event | None = None
+) -> None:
+    """Unpack a verified archive once per ``version`` of it (its sha256).
 
     Its marker keeps the version and every file the archive unpacked, written before the first
     is moved into place: a later version (or a run after a crash mid-way) may replace those
@@ -79,7 +82,7 @@ def _extract(task: FileTask, dest: Path, listed: frozenset[Path], stop: threadin
     """
     marker = _marker_path(dest, task.entry)
     previous = _read_marker(marker)
-    if previous.get("complete") and previous.get("sha256") == task.entry.sha256:
+    if version is not None and previous.get("complete") and previous.get("sha256") == version:
         return
     owned = {str(p) for p in previous.get("files", []) if isinstance(p, str)}
 
@@ -89,11 +92,47 @@ def _extract(task: FileTask, dest: Path, listed: frozenset[Path], stop: threadin
     guard = Guard(
         protected=listed,
         owned=frozenset(dest / p for p in owned),
-        before_move=lambda paths: _write_marker(marker, task.entry.sha256, owned | relative(paths), False),
+        before_move=lambda paths: _write_marker(marker, version, owned | relative(paths), False),
         stop=stop,
     )
     extracted = extract_archive(task.target, task.target.parent, guard)
-    _write_marker(marker, task.entry.sha256, owned | relative(extracted), True)
+    _write_marker(marker, version, owned | relative(extracted), True)
+
+
+def _unpack(
+    task: FileTask,
+    dest: Path,
+    listed: frozenset[Path],
+    record: VerifiedRecord,
+    version: str | None,
+    stop: threading.Event | None = None,
+) -> None:
+    """Unpack an archive in place (a no-op for another file). An unpinned archive whose bytes
+    are bad (a member failing its CRC) is deleted, since no sha256 vouches for it: the next
+    run fetches it again. A pinned one is kept: it is the published archive."""
+    if task.entry.kind != "archive":
+        return
+    try:
+        _extract(task, dest, listed, version, stop)
+    except UnreadableArchive as exc:
+        if task.entry.sha256 is not None:
+            raise DataError(f"{exc}; it has the listed sha256, so the published archive is broken: report it") from None
+        record.forget(task)
+        task.target.unlink(missing_ok=True)
+        raise DataError(f"{exc}; the archive was deleted: run download again to fetch it afresh") from None
+
+
+def _page_advice(task: FileTask, exc: NotTheFileError) -> str:
+    """What to do about a page that is not the file: one line naming the sequence, the file and the way out."""
+    by_hand = (
+        f"open {task.entry.page or task.entry.url or exc.url} in a browser, save the file as {task.target} "
+        "and run download again, which then verifies it"
+    )
+    todo = {
+        "quota": f"wait a day and run download again, or {by_hand}",
+        "permission": f"{by_hand} (signed in to an account the file is shared with)",
+    }.get(exc.kind, by_hand)
+    return f"sequence {task.sequence}: {exc}; nothing of it was kept; {todo}"
 
 
 OnStart = Callable[[Plan, int], None]
@@ -162,14 +201,15 @@ def _fetch_all(
     for task in the_plan.tasks:
         state = check_on_disk(task, record)
         if state is DiskState.OK:
-            try:
-                if task.entry.kind == "archive":  # unpacked once per version, even if fetched before
-                    _extract(task, dest, listed)
+            crc_only = task.entry.sha256 is None
+            try:  # unpacked once per version, even if fetched before
+                _unpack(task, dest, listed, record, task.entry.sha256 or record.digest(task))
             except (MarsLGPRError, OSError) as exc:
                 report(task, FileOutcome(task.entry.path, FileStatus.FAILED, str(exc)))
             else:
-                skipped = FileOutcome(task.entry.path, FileStatus.SKIPPED, "present and verified", task.entry.size or 0)
-                report(task, skipped)
+                why = f"present; {CRC_ONLY}" if crc_only else "present and verified"
+                size = task.target.stat().st_size
+                report(task, FileOutcome(task.entry.path, FileStatus.SKIPPED, why, size, crc_only))
         else:
             if state is DiskState.CORRUPT:
                 task.target.unlink()
@@ -178,24 +218,26 @@ def _fetch_all(
     if on_start is not None:
         on_start(the_plan, needed)
     session = new_session()
-    urls_of = {t.entry.path: [f"{base}/{quote(t.entry.path)}" for base in the_plan.base_urls] for t in todo}
     transfers = Transfers()
 
     def fetch_one(task: FileTask) -> FileOutcome:
         progress = (lambda n: on_bytes(task, n)) if on_bytes else (lambda n: None)
+        urls = urls_of(task, the_plan.base_urls)
         try:
-            offset = fetch(session, urls_of[task.entry.path], task.entry, task.target, policy, progress, transfers)
-            record.add(task)
-            if task.entry.kind == "archive":
-                _extract(task, dest, listed, transfers.cancelled)
+            got = fetch(session, urls, task.entry, task.target, policy, progress, transfers)
+            _unpack(task, dest, listed, record, got.sha256, transfers.cancelled)
+            record.add(task, got.sha256)
+        except NotTheFileError as exc:
+            return FileOutcome(task.entry.path, FileStatus.FAILED, _page_advice(task, exc))
         except MarsLGPRError as exc:
             return FileOutcome(task.entry.path, FileStatus.FAILED, str(exc))
         except (OSError, requests.RequestException) as exc:
             return FileOutcome(task.entry.path, FileStatus.FAILED, f"{type(exc).__name__}: {exc}")
-        size = task.entry.size or 0
-        if offset:
-            return FileOutcome(task.entry.path, FileStatus.RESUMED, f"from byte {offset} of {size}", size)
-        return FileOutcome(task.entry.path, FileStatus.DOWNLOADED, size=size)
+        crc_only = task.entry.sha256 is None
+        notes = [f"from byte {got.offset} of {got.size}"] if got.offset else []
+        notes += [CRC_ONLY] if crc_only else []
+        status = FileStatus.RESUMED if got.offset else FileStatus.DOWNLOADED
+        return FileOutcome(task.entry.path, status, "; ".join(notes), got.size, crc_only)
 
     _run_parallel(todo, jobs, fetch_one, report, transfers)
 
