@@ -1,6 +1,8 @@
-"""The data-collection platform: a Clearpath Husky A200 with a NOGGIN 500 GPR at the rear.
+"""The data-collection platform's geometry: a Clearpath Husky A200 with its GPR at the rear.
 
 One place for the physical constants that both the synthetic world and the converter use.
+What the sensors record (the GPR's trace length, sample interval, trigger period, units) is
+the rig's sensor description, in the topics file (``sensors``, ``topics``).
 
 The MarsLGPR paper prints "wheel separation W = 0.165 m, wheel radius R = 0.5455 m". On a Husky
 those two are swapped: its wheels are 0.33 m across (radius 0.165 m) and its track is 0.5455 m
@@ -18,7 +20,7 @@ from .errors import ConfigError
 
 @dataclass(frozen=True)
 class Platform:
-    """Geometry and sensor constants of the rover."""
+    """Geometry of the rover."""
 
     wheel_radius: float = 0.165
     """Wheel radius R in metres."""
@@ -28,15 +30,6 @@ class Platform:
     """Wheel encoder resolution, as stated in the paper."""
     gpr_lever_arm: tuple[float, float] = (-0.65, 0.0)
     """GPR antenna position in the body frame (x forward, y left), metres: behind the base."""
-    gpr_samples: int = 200
-    """Samples per GPR trace."""
-    gpr_sample_interval_ns: float = 0.1
-    """Time between two samples of a trace: 100 ps, a 20 ns window."""
-    gpr_rate_hz: float = 5.0
-    """Free-run trigger rate of the GPR."""
-    gpr_stack: int = 3
-    """Consecutive repeats the paper averages into one trace (5 Hz / 3 = 1.67 Hz)."""
-    gpr_centre_frequency_mhz: float = 500.0
 
     def to_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from marslgpr_data.convert.align import align, along_track, coverage, slerp
+from marslgpr_data.convert.align import align, along_track, coverage, reference_heading, slerp, track_heading
 
 finite = st.floats(-100, 100, allow_nan=False)
 unit_quaternion = (
@@ -78,3 +78,55 @@ def test_along_track_is_the_signed_step_along_the_heading(heading: float, steps:
     out = along_track(positions, np.full(distance.size, heading))
     assert np.isnan(out[0])
     np.testing.assert_allclose(out[1:], steps, atol=1e-9)
+
+
+def _drive(headings: np.ndarray, forwards: np.ndarray, step: float = 0.02) -> np.ndarray:
+    """Positions of a rover facing ``headings`` that moves ``step`` forwards (or backwards) each sample."""
+    sign = np.where(forwards, 1.0, -1.0)
+    moves = step * sign[:, None] * np.column_stack([np.cos(headings), np.sin(headings)])
+    return np.column_stack([np.cumsum(moves, axis=0), np.zeros(len(headings))])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    start=st.floats(-np.pi, np.pi),
+    turn=st.floats(-0.01, 0.01),
+    offset=st.floats(-np.pi, np.pi),
+    reverse_at=st.integers(100, 300),
+    reverse_for=st.integers(0, 250),
+)
+def test_a_reference_of_positions_gets_the_imus_heading_in_its_frame(
+    start: float, turn: float, offset: float, reverse_at: int, reverse_for: int
+) -> None:
+    """The IMU's yaw (in its own frame, ``offset`` away) plus the recovered offset is the heading,
+    however much of the drive is backwards, when the wheels say where it is."""
+    n = 600
+    heading = start + turn * np.arange(n)
+    forwards = np.ones(n, bool)
+    forwards[reverse_at : reverse_at + reverse_for] = False
+    positions, stamps = _drive(heading, forwards), np.arange(n) * 0.1
+    wheel = np.cumsum(np.where(forwards, 0.02, -0.02))
+    got, source = reference_heading(stamps, positions, (stamps, heading - offset), (stamps, wheel))
+    assert source == "imu"
+    # A turning drive's chords lie half a sample's turn off the heading at their middle.
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got - heading))), 0.0, atol=abs(turn) + 1e-6)
+    # Without an IMU the track alone gives it, away from the ends and the turns between forwards and back.
+    track, source = reference_heading(stamps, positions, None, (stamps, wheel))
+    steady = np.ones(n, bool)
+    for edge in (0, reverse_at, reverse_at + reverse_for, n):  # a chord is one-sided at an end
+        steady[max(0, edge - 5) : edge + 5] = False
+    assert source == "track"
+    np.testing.assert_allclose(np.angle(np.exp(1j * (track - heading)))[steady], 0.0, atol=abs(turn) + 1e-6)
+
+
+def test_without_wheels_a_drive_is_taken_forwards_and_a_standstill_holds_the_heading() -> None:
+    n = 200
+    heading = np.full(n, 0.7)
+    forwards = np.ones(n, bool)
+    positions = _drive(heading, forwards)
+    positions[100:150] = positions[99]  # standing still for 50 samples
+    track, moving = track_heading(positions)
+    assert not moving[110:140].any() and moving[5:90].all()  # an end has half a chord
+    np.testing.assert_allclose(track, 0.7, atol=1e-9)
+    backwards = _drive(heading, ~forwards)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (track_heading(backwards)[0] - 0.7 - np.pi))), 0, atol=1e-9)

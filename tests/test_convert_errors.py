@@ -271,11 +271,7 @@ def test_a_changed_topic_file_is_not_skipped(raw: tuple[Path, str, str], tmp_pat
     root, first, _ = raw
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first])] == ["converted"]
     ticks = tmp_path / "ticks.toml"
-    ticks.write_text(
-        default_topics_path()
-        .read_text()
-        .replace('msgtype = "sensor_msgs/msg/JointState"', 'msgtype = "sensor_msgs/msg/JointState"\nunits = "ticks"')
-    )
+    ticks.write_text(default_topics_path().read_text().replace('units = "radians"', 'units = "ticks"'))
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["converted"]
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["skipped"]
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks, checksums=False)] == [

@@ -109,9 +109,11 @@ def test_clear_errors(h5_world: Path, tmp_path: Path) -> None:
     shutil.copy(source, old / source.name)
     with h5py.File(old / source.name, "r+") as f:
         f.attrs["format_version"] = 0
-    with pytest.raises(
-        DataError, match=r"format version 0.*re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
-    ):
+    with pytest.raises(DataError, match=r"format version 0, this toolkit reads versions 1, 2; no marslgpr-data wrote"):
+        SequenceDataset(old)
+    with h5py.File(old / source.name, "r+") as f:
+        f.attrs["format_version"] = 3
+    with pytest.raises(DataError, match=r"format version 3.*a newer marslgpr-data wrote it: upgrade the toolkit"):
         SequenceDataset(old)
 
 

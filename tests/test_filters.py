@@ -18,6 +18,7 @@ from marslgpr_data.datasets.filters import (
     wavelet_denoise,
 )
 from marslgpr_data.errors import MarsLGPRError, ParameterError
+from marslgpr_data.topics import load_topics
 
 windows = arrays(np.float64, st.tuples(st.integers(1, 12), st.just(200)), elements=st.floats(-60, 60))
 batches = arrays(
@@ -79,7 +80,8 @@ def test_denoising_lowers_the_error_against_a_clean_synthetic_trace() -> None:
     from marslgpr_data.synth import SITES, Radar, Subsurface
 
     rng = np.random.default_rng(0)
-    radar = Radar(Subsurface.generate(SITES["wash"], (-10, -10, 10, 10), rng), SITES["wash"].noise_mv)
+    ground = Subsurface.generate(SITES["wash"], (-10, -10, 10, 10), rng)
+    radar = Radar(ground, SITES["wash"].noise_mv, load_topics().gpr)
     clean = radar.clean(np.column_stack([np.linspace(0, 5, 50), np.zeros(50)]))
     for sigma in (0.4, 1.0, 3.0):
         noisy = clean + rng.normal(0.0, sigma, clean.shape)

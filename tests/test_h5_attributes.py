@@ -93,7 +93,7 @@ def test_parameters_and_platform_rebuild_from_the_file(converted: tuple[Path, Pa
     for bad in ({"stack": "3"}, {"stack": 2.5}, {"platform": [1]}, {"stack": 0}, {"keep_raw": 1}):
         with pytest.raises(ConfigError):
             ConvertParams.from_dict(bad)
-    for bad in ({"gpr_samples": 200.9}, {"gpr_lever_arm": [0.1, 0.2, 0.3]}, {"wheel_radius": "0.2"}):
+    for bad in ({"gpr_samples": 200}, {"gpr_lever_arm": [0.1, 0.2, 0.3]}, {"wheel_radius": "0.2"}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             Platform.from_dict(bad)
     assert Platform.from_dict({"wheel_radius": 1}).wheel_radius == 1.0

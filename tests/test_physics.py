@@ -22,7 +22,7 @@ from .helpers import load_manifest, load_truth
 def _radar(site: str, seed: int = 0) -> Radar:
     rng = np.random.default_rng(seed)
     ground = Subsurface.generate(SITES[site], (-15.0, -15.0, 15.0, 15.0), rng)
-    return Radar(ground, SITES[site].noise_mv)
+    return Radar(ground, SITES[site].noise_mv, load_topics().gpr)
 
 
 def _detrend(traces: np.ndarray, degree: int = 3) -> np.ndarray:
@@ -90,14 +90,16 @@ def test_clay_attenuates_more_than_the_wash() -> None:
 
 def _encoder_and_true_distance(world: Path, name: str) -> tuple[float, float, float]:
     """Distance from the four wheel joints of the bag, and the true distance, over the drive."""
-    joints = load_topics().wheel_joints()
+    wheels = load_topics().wheels
+    assert wheels is not None
+    joints = wheels.joints
     bag = BagFormat.ROS1.bag_path(world / name, name)
     positions = []
     with AnyReader([bag]) as reader:
         connections = [c for c in reader.connections if c.topic == "/joint_states"]
         for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
-            order = [msg.name.index(j) for j in joints.values()]
+            order = [msg.name.index(j) for j in joints]
             positions.append(msg.position[order])
     mean_angle = np.array(positions).mean(axis=1)
     encoder = HUSKY.wheel_radius * np.abs(np.diff(mean_angle)).sum()

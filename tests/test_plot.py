@@ -219,12 +219,15 @@ def test_plot_sample_of_a_dataset_item(h5_world: Path, tmp_path: Path) -> None:
     ds = SequenceDataset(h5_world, split="train")
     sample = ds[3]
     out = tmp_path / "sample.png"
-    fig = plot_sample(sample, out)
+    fig = plot_sample(sample, out, sample_interval_ns=0.1)
     assert _png_size(out) == (1000, 450)
     panels = _panels(fig)
     assert list(panels) == list(SAMPLE_PANELS)
     assert sample["sequence"] in fig.get_suptitle()
     assert panels["bscan"].get_ylabel() == "two-way time (ns)"
+    assert panels["bscan"].get_ylim()[0] == pytest.approx(19.95)  # 200 samples of 0.1 ns, lowest edge
+    # Without the file's sample interval the axis is the sample index, never a guessed time.
+    assert _panels(plot_sample(sample))["bscan"].get_ylabel() == "sample"
     assert panels["displacement"].get_ylabel() == "along-track displacement (m)"
     reference = panels["displacement"].get_lines()[0].get_ydata()
     assert reference[-1] == pytest.approx(float(sample["displacement"]), abs=1e-5)

@@ -25,21 +25,21 @@ def test_rosbag_reindex_backups_are_not_parts_of_the_sequence(tmp_path: Path) ->
     _touch(tmp_path / NAME / "ros1" / f"{NAME}.bag")
     _touch(tmp_path / NAME / "ros1" / f"{NAME}.orig.bag")
     (seq,) = find_sequences(tmp_path, TOPICS)
-    assert [p.name for p in seq.bags["ros1"].paths] == [f"{NAME}.bag"]
+    assert [p.name for p in seq.sources["ros1"].paths] == [f"{NAME}.bag"]
 
 
 def test_split_bags_are_read_in_part_order(tmp_path: Path) -> None:
     for i in (10, 2, 0, 1, 11):
         _touch(tmp_path / NAME / f"{NAME}_{i}.bag")
     (seq,) = find_sequences(tmp_path, TOPICS)
-    assert [p.name for p in seq.bags["ros1"].paths] == [f"{NAME}_{i}.bag" for i in (0, 1, 2, 10, 11)]
+    assert [p.name for p in seq.sources["ros1"].paths] == [f"{NAME}_{i}.bag" for i in (0, 1, 2, 10, 11)]
 
 
 def test_a_stray_bag_beside_the_sequence_bag_is_left_alone(tmp_path: Path) -> None:
     _touch(tmp_path / NAME / f"{NAME}.bag")
     _touch(tmp_path / NAME / "calibration.bag")
     (seq,) = find_sequences(tmp_path, TOPICS)
-    assert [p.name for p in seq.bags["ros1"].paths] == [f"{NAME}.bag"]
+    assert [p.name for p in seq.sources["ros1"].paths] == [f"{NAME}.bag"]
 
 
 def test_two_unnamed_bag_sets_are_an_error(tmp_path: Path) -> None:

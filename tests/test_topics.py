@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from marslgpr_data.errors import ConfigError
-from marslgpr_data.topics import load_topics
+from marslgpr_data.topics import default_topics_path, load_topics, parse_topics
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -20,28 +20,108 @@ def test_default_topics_are_the_marslgpr_layout() -> None:
     assert topics.role("gpr").topic == "/gpr/traces"
     assert topics.role("gpr").msgtype == "husky_gpr/msg/GPRTrace"
     assert topics.role("imu").topic == "/zed2i/zed_node/imu/data"
-    assert set(topics.wheel_joints()) == {"front_left", "rear_left", "front_right", "rear_right"}
+    assert topics.wheels is not None and topics.wheels.left == ("front_left_wheel", "rear_left_wheel")
+    assert topics.wheels.right == ("front_right_wheel", "rear_right_wheel")
+    assert (topics.gpr.samples, topics.gpr.sample_interval_ns, topics.gpr.trigger_period_s) == (200, 0.1, 0.2)
+    assert (topics.gpr.stack, topics.gpr.bound_mv, topics.gpr.interleaved) == (3, 50.0, True)
     assert topics.reference_path("01-12-17-01-44") == "01-12-17-01-44_poses.txt"
+
+
+def test_the_cmu_gpr_description_scales_counts_and_leaves_the_rest_to_the_data() -> None:
+    cmu = load_topics(default_topics_path("cmu-gpr"))
+    assert cmu.log_format == "cmu-gpr" and cmu.name == "cmu-gpr"
+    assert cmu.gpr.units == "counts" and cmu.gpr.scale == pytest.approx(50 / 32767)
+    assert cmu.gpr.samples is None and cmu.gpr.trigger_period_s is None and cmu.gpr.stack == 1
+    assert cmu.wheels is not None and cmu.wheels.units == "metres" and cmu.reference_file is None
+
+
+def test_a_description_reads_back_from_what_it_records() -> None:
+    for path in (None, default_topics_path("cmu-gpr")):
+        topics = load_topics(path)
+        assert parse_topics(topics.to_dict(), topics.source) == topics
+
+
+def test_a_version_1_file_still_reads_with_the_noggin_implied(tmp_path: Path) -> None:
+    v1 = tmp_path / "v1.toml"
+    v1.write_text(V1_FILE)
+    topics = load_topics(v1)
+    assert topics.wheels is not None and topics.wheels.left == ("fl", "rl") and topics.wheels.right == ("fr", "rr")
+    assert topics.wheels.units == "ticks"
+    assert (topics.gpr.samples, topics.gpr.trigger_period_s, topics.gpr.stack) == (200, 0.2, 3)
+    assert topics.role("gpr").topic == "/radar"
+
+
+V1_FILE = """format_version = 1
+[roles.gpr]
+topic = "/radar"
+msgtype = "husky_gpr/msg/GPRTrace"
+[roles.imu]
+topic = "/imu"
+msgtype = "sensor_msgs/msg/Imu"
+[roles.wheels]
+topic = "/joints"
+msgtype = "sensor_msgs/msg/JointState"
+units = "ticks"
+joints = { front_left = "fl", rear_left = "rl", front_right = "fr", rear_right = "rr" }
+[roles.odom]
+topic = "/odom"
+msgtype = "nav_msgs/msg/Odometry"
+"""
+
+GPR = """format_version = 2
+[roles.gpr]
+topic = "/scan"
+msgtype = "other_gpr/msg/Scan"
+sample_interval_ns = 0.1
+"""
 
 
 @pytest.mark.parametrize(
     ("text", "message"),
     [
         ("this is = not toml [", "not a readable TOML"),
-        ("format_version = 1\n", "no [roles] table"),
-        ("format_version = 2\n[roles]\n", "format_version must be 1"),
+        ("format_version = 3\n[roles]\n", "format_version must be 2 (or 1), got 3"),
+        ("format_version = 2\n", "needs a [roles.gpr] table"),
+        ("format_version = 2\nname = 'x'\ncolour = 'red'\n[roles.gpr]\n", "unknown key(s) colour"),
+        (GPR.replace("[roles.gpr]", "[roles.radar]"), "unknown role 'radar'"),
+        (GPR + "samples = 201\nrate_hz = 20\n", "[roles.gpr]: unknown key(s) rate_hz"),
+        (GPR + "samples = 200.5\n", "[roles.gpr]: samples must be a whole number, not 200.5"),
+        (GPR + "samples = -3\n", "[roles.gpr]: samples must be positive, not -3"),
+        (GPR + "scale = 'fifty'\n", 'scale must be a number or a ratio like "50 / 32767"'),
+        (GPR + "scale = '50 / 0'\n", "scale must be positive, not '50 / 0'"),
+        (GPR + "units = 'volts'\n", "units must be one of mV, counts, not 'volts'"),
+        (GPR + "interleaved = 'yes'\n", "interleaved must be a bool, not 'yes'"),
+        (GPR + "interleaved = true\n", "interleaved traces need samples"),
+        (GPR + "stack = 300\n", "stack must be at most 255"),
+        (GPR.replace("sample_interval_ns = 0.1\n", ""), "needs sample_interval_ns"),
+        (GPR.replace('msgtype = "other_gpr/msg/Scan"', 'msgtype = "Scan"'), "needs a msgtype like 'pkg/msg/Type'"),
+        (GPR.replace('topic = "/scan"\n', ""), "[roles.gpr]: needs a topic"),
+        (GPR + '[roles.wheels]\ntopic = "/j"\nmsgtype = "a/msg/B"\n', 'units = "radians" needs the joints of each'),
         (
-            'format_version = 1\n[roles.gpr]\ntopic = "/g"\nmsgtype = "a/msg/B"\n',
-            "missing role(s) imu, wheels, odom",
+            GPR + '[roles.wheels]\ntopic = "/j"\nmsgtype = "a/msg/B"\nleft = ["l"]\nright = "r"\n',
+            "right must be a list of names like [\"left_wheel\"], not 'r'",
         ),
+        (
+            GPR + '[roles.wheels]\ntopic = "/j"\nmsgtype = "a/msg/B"\nleft = ["a"]\nright = ["a"]\n',
+            "joint(s) a on both sides",
+        ),
+        (
+            GPR + '[roles.wheels]\ntopic = "/d"\nmsgtype = "a/msg/B"\nunits = "metres"\nleft = ["a"]\n',
+            'a distance (units = "metres") has no joints',
+        ),
+        (GPR + "[reference]\nfile = 'poses.txt'\n", "file must look like '...{sequence}...'"),
+        (GPR + "[reference]\npath = 'x'\n", "[reference]: unknown key(s) path"),
+        ("format_version = 2\nlog_format = 'cmu-gpr'\n[roles.gpr]\ntopic = '/x'\n", "has files, not topics"),
+        ("format_version = 2\nlog_format = 'csv'\n[roles.gpr]\n", "log_format must be one of ros, cmu-gpr"),
     ],
 )
-def test_bad_topic_files_name_the_file(tmp_path: Path, text: str, message: str) -> None:
+def test_every_misconfiguration_is_one_line_naming_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "topics.toml"
     path.write_text(text)
-    with pytest.raises(ConfigError, match=r"topics\.toml") as info:
+    with pytest.raises(ConfigError) as info:
         load_topics(path)
-    assert message in str(info.value)
+    said = str(info.value)
+    assert said.startswith(str(path)) and message in said and "\n" not in said
 
 
 def test_missing_topic_file(tmp_path: Path) -> None:
@@ -69,5 +149,6 @@ def test_wheel_ships_the_manifests(tmp_path: Path) -> None:
     (wheel,) = tmp_path.glob("marslgpr_data-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "marslgpr_data/manifests/topics/marslgpr.toml" in names
+    assert "marslgpr_data/manifests/topics/cmu-gpr.toml" in names
     assert "marslgpr_data/manifests/marslgpr.json" in names and "marslgpr_data/manifests/cmu-gpr.json" in names
     assert "marslgpr_data/synth/radar.py" in names

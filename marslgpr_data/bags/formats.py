@@ -30,12 +30,19 @@ MCAP_FILE = "mcap"
 """A standalone ``.mcap`` file (no rosbag2 ``metadata.yaml`` beside it): read, never written."""
 
 FORMAT_PREFERENCE: tuple[str, ...] = (BagFormat.ROS2_SQLITE, BagFormat.ROS1, BagFormat.ROS2_MCAP, MCAP_FILE)
-"""Every format the converter reads, in the order it picks one when a sequence has several.
+"""Every bag format the converter reads, in the order it picks one when a sequence has several.
 
 SQLite storage comes first because it indexes messages by topic, so the converter reads the
 GPR, IMU and wheel rows without touching the camera images that make up most of a bag; ROS1
 and MCAP interleave them in chunks.
 """
+
+CMU_GPR = "cmu-gpr"
+CMU_GPR_ZIP = "cmu-gpr-zip"
+"""A CMU-GPR sequence: an extracted folder of CSV files, or its zip archive read as it is."""
+
+SOURCE_PREFERENCE: tuple[str, ...] = (*FORMAT_PREFERENCE, CMU_GPR, CMU_GPR_ZIP)
+"""Every log format the converter reads, in the order it picks one when a sequence has several."""
 
 FILE_SUFFIXES: dict[str, str] = {".bag": BagFormat.ROS1, ".mcap": MCAP_FILE, ".db3": BagFormat.ROS2_SQLITE}
 """Bag files by suffix (a .db3 or .mcap inside a ROS2 bag directory belongs to that directory)."""

@@ -13,7 +13,7 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from ..bags.formats import FORMAT_PREFERENCE
+from ..bags.formats import SOURCE_PREFERENCE
 from ..errors import DataError, UsageError
 from ..platform import HUSKY
 from ..words import plural
@@ -39,7 +39,12 @@ from ._common import (
     "--topics",
     "topics_file",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
-    help="Topic-role TOML file (default: the shipped MarsLGPR one).",
+    help="The rig's description: topics of the roles and what the sensors record (default: the shipped one "
+    "of each log's kind, MarsLGPR for bags, CMU-GPR for CMU-GPR folders).",
+)
+@click.option(
+    "--dataset",
+    help="Use this dataset's shipped description (marslgpr, cmu-gpr) instead of choosing by each log's kind.",
 )
 @click.option(
     "--sequences", "names", multiple=True, help="Only these sequences (repeat the option or separate by commas)."
@@ -47,8 +52,8 @@ from ._common import (
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice([str(f) for f in FORMAT_PREFERENCE]),
-    help=f"Read this format when a sequence has several (default: the first of {', '.join(FORMAT_PREFERENCE)}).",
+    type=click.Choice([str(f) for f in SOURCE_PREFERENCE]),
+    help=f"Read this format when a sequence has several (default: the first of {', '.join(SOURCE_PREFERENCE)}).",
 )
 @click.option("--workers", default=1, show_default=True, help="Sequences converted in parallel, one process each.")
 @click.option(
@@ -72,14 +77,23 @@ from ._common import (
     is_flag=True,
     help="Convert what can be read of a damaged bag; the messages lost are recorded as warnings in the file.",
 )
-@click.option("--gpr-bound", default=50.0, show_default=True, help="Drop a raw trace with a sample beyond +-this (mV).")
-@click.option("--stack", default=HUSKY.gpr_stack, show_default=True, help="Consecutive raw traces averaged into one.")
+@click.option(
+    "--gpr-bound",
+    type=float,
+    help="Drop a raw trace with a sample beyond +-this, mV (default: the description's bound_mv, 50).",
+)
+@click.option(
+    "--stack",
+    type=int,
+    help="Consecutive raw traces averaged into one (default: the description's stack, 3 for MarsLGPR, 1 for CMU-GPR).",
+)
 @click.option("--wheel-radius", default=HUSKY.wheel_radius, show_default=True, help="Wheel radius R, metres.")
 @click.option("--wheel-separation", default=HUSKY.wheel_separation, show_default=True, help="Track width W, metres.")
 def convert(
     src: Path,
     dest: Path,
     topics_file: Path | None,
+    dataset: str | None,
     names: tuple[str, ...],
     fmt: str | None,
     workers: int,
@@ -88,17 +102,19 @@ def convert(
     keep_raw: bool,
     checksums: bool,
     allow_partial: bool,
-    gpr_bound: float,
-    stack: int,
+    gpr_bound: float | None,
+    stack: int | None,
     wheel_radius: float,
     wheel_separation: float,
 ) -> None:
-    """Convert raw bags under SRC into one verified HDF5 file per sequence in DEST.
+    """Convert raw logs under SRC into one verified HDF5 file per sequence in DEST.
 
-    SRC is one sequence (a bag, a ROS2 bag directory, or a directory named after the
-    sequence) or a directory of sequences. GPR traces are split, cleaned (+-50 mV) and
-    stacked; wheels, IMU and odometry are extracted; the reference poses are aligned onto every
-    GPR stamp. Up-to-date outputs are skipped. One failing sequence does not stop the others.
+    SRC is one sequence (a bag, a ROS2 bag directory, a CMU-GPR folder or .zip, or a
+    directory named after the sequence) or a directory of sequences. GPR traces are split,
+    scaled to mV, cleaned (+-50 mV) and stacked; wheels, IMU and odometry are extracted when
+    the log has them; the reference poses are aligned onto every GPR stamp. What each sensor
+    records comes from the rig's description (--topics). Up-to-date outputs are skipped. One
+    failing sequence does not stop the others.
     """
     from ..convert import ConvertParams, ConvertStatus
     from ..convert import convert as run_convert
@@ -136,6 +152,7 @@ def convert(
             src,
             dest,
             topics=topics_file,
+            dataset=dataset,
             params=params,
             checksums=checksums,
             allow_partial=allow_partial,
@@ -173,12 +190,11 @@ def _what_was_done(result: Any, job: Any) -> str:
         )
     if job is None:
         return f"{result.name}: {result.status}"
-    bag = f"the {job.bag.format} bag {', '.join(str(p) for p in job.bag.paths)}"
-    poses = f" and the poses {job.pose_file}" if job.pose_file is not None else " (no reference poses)"
+    log = job.source.describe()
     if result.status is ConvertStatus.CONVERTED:
         traces = plural(result.counts.get("gpr_traces", 0), "GPR trace")
-        return f"{result.name}: read {bag}{poses}; wrote {result.output} ({traces})"
-    return f"{result.name}: failed reading {bag}{poses}"
+        return f"{result.name}: read {log} (described by {job.topics.source}); wrote {result.output} ({traces})"
+    return f"{result.name}: failed reading {log}"
 
 
 def _print_results(dest: Path, results: list[Any]) -> None:
@@ -232,7 +248,11 @@ def _stream_rows(summary: Any) -> list[str]:
     from ..h5.info import utc_time
 
     rows = [STREAM_COLUMNS.format("stream", "count", "rate Hz", "start", "start (UTC)", "span s")]
+    held = summary.provenance.streams
     for s in summary.streams:
+        if s.name.split("/")[0] not in held:
+            rows.append(f"{s.name:<12}  absent: the log it was converted from had none")
+            continue
         rate = f"{s.rate_hz:.2f}" if math.isfinite(s.rate_hz) else "-"
         start = f"{s.start:.3f}" if math.isfinite(s.start) else "-"
         span = f"{s.span_s:.1f}" if math.isfinite(s.span_s) else "-"
@@ -242,12 +262,16 @@ def _stream_rows(summary: Any) -> list[str]:
 
 def _describe(summary: Any) -> list[str]:
     """What ``info`` prints of one file, as plain lines: never wrapped, so a path stays whole."""
+    from ..h5.schema import FORMAT_VERSION
+
     made = summary.provenance
     gpr_traces = next((s.count for s in summary.streams if s.name == "gpr"), 0)
+    version = summary.attrs.get("format_version")
+    old = f"; readable, `marslgpr-data upgrade` rewrites it as {FORMAT_VERSION}" if version != FORMAT_VERSION else ""
     lines = [
-        f"{summary.sequence}  {summary.path}  (format {summary.attrs.get('format_version')}, "
-        f"toolkit {made.toolkit_version}, {made.created})",
+        f"{summary.sequence}  {summary.path}  (format {version}{old}, toolkit {made.toolkit_version}, {made.created})",
         *_stream_rows(summary),
+        _sensor_line(made),
         f"reference covers {summary.coverage:.1%} of {plural(gpr_traces, 'GPR trace')}; "
         f"raw traces {'kept' if summary.keeps_raw else 'not kept'}",
         "counts: " + ", ".join(f"{k}={v}" for k, v in made.counts.items()),
@@ -255,8 +279,24 @@ def _describe(summary: Any) -> list[str]:
         f"converted from {made.source_format}" + (f", below {made.source_root}:" if made.source_root else ":"),
         *(f"  {s.path}  {s.size:,} bytes  sha256 {s.sha256 or '-'}" for s in made.sources),
         "parameters: " + json.dumps(made.parameters),
+        *(f"history: {h}" for h in made.history),
     ]
     return lines
+
+
+def _sensor_line(made: Any) -> str:
+    """The GPR as the file was converted: what was described, what was measured."""
+    sensor, measured = made.sensor, made.gpr.get("measured", [])
+
+    def said(name: str, text: str) -> str:
+        return f"{text} (measured)" if name in measured else text
+
+    units = "mV" if sensor.units == "mV" else f"counts x {sensor.scale:.6g} = mV"
+    return (
+        f"GPR: {said('samples', f'{sensor.samples} samples')} every {sensor.sample_interval_ns:g} ns, "
+        f"{said('trigger_period_s', f'a trace every {sensor.trigger_period_s:.4g} s')}, {units}, "
+        f"stacks of {sensor.stack}, bound +-{sensor.bound_mv:g} mV; heading from {made.heading_source}"
+    )
 
 
 @app.command()
@@ -331,4 +371,43 @@ def validate(dest: Path, checksums: bool) -> None:
         stop(progress)
     say(f"{plural(len(files), 'file')}: {len(files) - bad} valid, {bad} invalid")
     if bad:
+        raise click.exceptions.Exit(1)
+
+
+@app.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--dry-run", is_flag=True, help="Only say which files would be upgraded; change nothing.")
+def upgrade(paths: tuple[Path, ...], dry_run: bool) -> None:
+    """Rewrite sequence files of an older format version as the current one, in place.
+
+    PATHS are .h5 files or directories of them. The raw bags are not needed: each file is
+    read as it is, written anew under a temporary name, read back and checked, then renamed
+    over the old one with a new .sha256 (a kill at any moment leaves the old file or the new
+    one, never half of either). A file that is not intact (its .sha256 does not match, a
+    dataset fails its checks) is refused and left as it is. Exits 1 if any file was refused.
+    """
+    from ..h5.upgrade import UpgradeStatus
+    from ..h5.upgrade import upgrade as run_upgrade
+
+    files = h5_files(paths, "upgrade")
+    counts = dict.fromkeys(UpgradeStatus, 0)
+
+    def on_result(result: Any) -> None:
+        counts[result.status] += 1
+        if result.status is UpgradeStatus.REFUSED:
+            error(f"{result.path}: not upgraded: {result.reason}")
+        elif result.status is UpgradeStatus.CURRENT:
+            detail(f"{result.path}: already format version {result.version}")
+        else:
+            what = "would be upgraded" if dry_run else "upgraded"
+            say(f"{result.path}: {what} from format version {result.version}")
+
+    run_upgrade(files, dry_run=dry_run, on_result=on_result)
+    if not quiet():
+        done = "would be upgraded" if dry_run else "upgraded"
+        click.echo(
+            f"{plural(len(files), 'file')}: {counts[UpgradeStatus.UPGRADED]} {done}, "
+            f"{counts[UpgradeStatus.CURRENT]} already current, {counts[UpgradeStatus.REFUSED]} refused"
+        )
+    if counts[UpgradeStatus.REFUSED]:
         raise click.exceptions.Exit(1)

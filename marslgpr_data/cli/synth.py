@@ -1,4 +1,4 @@
-"""`marslgpr-data synth`: the synthetic Mars-analog world as real bags."""
+"""`marslgpr-data synth`: the synthetic Mars-analog world as real bags (and CMU-GPR CSV files)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,28 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from ..bags.formats import BagFormat
+from ..errors import ParameterError
 from ..words import plural
 from ._common import app, human_bytes, note, progress_messages, quiet, say, stop, task_advancer, warn
 
-FORMAT_CHOICES = (*(f.value for f in BagFormat), "all")
 LARGE_BYTES = 5_000_000_000
 """A run with the cameras that writes more than this is announced as a warning (also with --quiet)."""
+
+
+class FormatList(click.ParamType):
+    """``--format``: one output format name or several, comma-separated (``ros1,cmu-gpr``)."""
+
+    name = "format"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from ..synth.output import parse_formats
+
+        if isinstance(value, tuple):  # already converted
+            return value
+        try:
+            return tuple(parse_formats(value))
+        except ParameterError as exc:
+            self.fail(exc.problem.removeprefix("holds "), param, ctx)
 
 
 @app.command()
@@ -31,17 +46,22 @@ LARGE_BYTES = 5_000_000_000
 )
 @click.option(
     "--format",
-    "fmt",
-    type=click.Choice(FORMAT_CHOICES),
-    default="ros1",
+    "formats",
+    type=FormatList(),
+    multiple=True,
+    default=["ros1"],
     show_default=True,
-    help="Bag format to write; 'all' writes the three formats of the same data.",
+    metavar="FORMAT[,FORMAT...]",
+    help="What to write: ros1, ros2-mcap, ros2-sqlite (bags), cmu-gpr (the CMU-GPR dataset's CSV files and "
+    "their zip), or all (the three bag formats). Several, comma-separated or repeated, are written from the "
+    "same simulation.",
 )
 @click.option(
     "--cameras/--no-cameras",
     default=False,
     show_default=True,
-    help="Also write the two ZED image topics (about 2.2 GB a minute per format).",
+    help="Also write the two ZED image topics into the bags (about 2.2 GB a minute per bag format); "
+    "the cmu-gpr files get no camera images.",
 )
 @click.option("--seed", default=0, show_default=True, help="Random seed; the same seed writes the same data.")
 @click.option(
@@ -54,7 +74,7 @@ def synth(
     sequences: int,
     duration: float,
     sites: str,
-    fmt: str,
+    formats: tuple[tuple[Any, ...], ...],
     cameras: bool,
     seed: int,
     test_sequences: int | None,
@@ -64,12 +84,15 @@ def synth(
     Each sequence drives a simulated Husky over a fresh random site and records the topics of
     the real MarsLGPR bags (GPR, IMU, wheels, odometry, optionally the cameras), an
     RTAB-Map-like reference pose file, the truth, and a manifest.json with the size and sha256
-    of every file. OUT_DIR must be new or empty. The size the run will write is printed before
-    its first byte is (the cameras make it large: about 2.2 GB a minute per format).
+    of every file. With --format cmu-gpr it also (or only) writes the same data as the CMU-GPR
+    dataset ships a sequence: gpr_meas.csv (int16 counts), imu_meas.csv, we_odom_meas.csv and
+    ts_meas.csv in <seq>/cmu-gpr/, and their zip. OUT_DIR must be new or empty. The size the run
+    will write is printed before its first byte is (the cameras make it large: about 2.2 GB a
+    minute per bag format).
     """
     from ..synth import SynthConfig, synthesize
 
-    formats = list(BagFormat) if fmt == "all" else [BagFormat(fmt)]
+    chosen = list(dict.fromkeys(f for group in formats for f in group))
     site_names = [s.strip() for s in sites.split(",") if s.strip()]
     config = SynthConfig(duration_s=duration, cameras=cameras)
     progress = progress_messages()
@@ -77,7 +100,7 @@ def synth(
 
     def on_sequence(plan: Any, total: int) -> Any:
         if not announced:  # the request passed the library's checks, and nothing is written yet
-            announce_size(out_dir, sequences, config, formats)
+            announce_size(out_dir, sequences, config, chosen)
             announced.append(True)
         return task_advancer(progress, f"{plan.name} ({plan.site})", total)
 
@@ -86,7 +109,7 @@ def synth(
             out_dir,
             sequences=sequences,
             sites=site_names,
-            formats=formats,
+            formats=chosen,
             config=config,
             seed=seed,
             test_sequences=test_sequences,
@@ -98,16 +121,22 @@ def synth(
         _print_manifest(out_dir, manifest)
 
 
-def announce_size(out_dir: Path, sequences: int, config: Any, formats: list[BagFormat]) -> None:
+def announce_size(out_dir: Path, sequences: int, config: Any, formats: list[Any]) -> None:
     """What the run will write, on stderr: a note, or a warning with the cameras over ``LARGE_BYTES``."""
     from ..synth.generate import estimate_bytes
+    from ..synth.output import CsvFormat, bag_formats
 
     needed = estimate_bytes(sequences, config, formats)
+    bags = len(bag_formats(formats))
+    layouts = [plural(bags, "bag format")] if bags else []
+    if CsvFormat.CMU_GPR in formats:
+        layouts.append("the CMU-GPR CSV layout")
+    cameras = config.cameras and bags
     what = (
-        f"{plural(sequences, 'sequence')} of {config.duration_s:g} s in {plural(len(formats), 'bag format')}"
-        f"{', with the cameras' if config.cameras else ''}"
+        f"{plural(sequences, 'sequence')} of {config.duration_s:g} s in {' and '.join(layouts)}"
+        f"{', with the cameras' if cameras else ''}"
     )
-    if config.cameras and needed > LARGE_BYTES:
+    if cameras and needed > LARGE_BYTES:
         without = estimate_bytes(sequences, dataclasses.replace(config, cameras=False), formats)
         warn(
             f"this writes up to {human_bytes(needed)} into {out_dir} ({what}); the camera images are almost "

@@ -1,16 +1,19 @@
-"""GPR cleaning: split multi-trace messages, drop bad traces, average stacked repeats.
+"""GPR cleaning: split multi-trace messages, scale to mV, drop bad traces, average stacked repeats.
 
-Every step is counted. Reason codes of raw traces: ``KEPT``, ``OUT_OF_RANGE`` (a sample beyond
-the bound), ``NOT_FINITE``. Message statuses: ``OK``, ``EMPTY``, ``WRONG_LENGTH``.
+Every step is counted, and every time constant comes from the sensor description (``sensors``).
+Reason codes of raw traces: ``KEPT``, ``OUT_OF_RANGE`` (a sample beyond the bound),
+``NOT_FINITE``. Message statuses: ``OK``, ``EMPTY``, ``WRONG_LENGTH``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .params import ConvertParams
+from ..errors import DataError
+from ..sensors import GPRSensor
 from .timeline import sort_by_stamp
 
 KEPT, OUT_OF_RANGE, NOT_FINITE = 0, 1, 2
@@ -33,37 +36,72 @@ class GPRResult:
     counts: dict[str, int]
 
 
-def split_messages(
-    stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertParams
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Raw traces from messages: (stamps, traces, message index, per-message n, status).
+def measured_sensor(sensor: GPRSensor, stamps: np.ndarray, payloads: list[np.ndarray], source: str) -> GPRSensor:
+    """The description with what it leaves to the data filled in: the trace length (the most
+    common message length) and the trigger period (the median step between messages)."""
+    changes: dict[str, float | int] = {}
+    if sensor.samples is None:
+        sizes = Counter(int(p.size) for p in payloads if p.size)
+        if not sizes:
+            raise DataError(f"{source}: every GPR message is empty; nothing to convert")
+        changes["samples"] = sizes.most_common(1)[0][0]
+    if sensor.trigger_period_s is None:
+        steps = np.diff(np.sort(stamps))
+        steps = steps[steps > 0]
+        if steps.size == 0:
+            raise DataError(
+                f"{source}: the GPR trigger period cannot be measured from {np.unique(stamps).size} distinct "
+                "stamp(s); "
+                "set trigger_period_s in [roles.gpr] of the topics file"
+            )
+        changes["trigger_period_s"] = float(np.median(steps))
+    return replace(sensor, **changes) if changes else sensor
 
-    A message of ``n * samples`` values holds n traces interleaved: trace j is ``data[j::n]``.
-    It is stamped at receipt of its last trace, so trace j gets ``stamp - (n - 1 - j) * period``.
+
+def split_messages(
+    stamps: np.ndarray, payloads: list[np.ndarray], sensor: GPRSensor
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Raw traces from messages: (stamps, traces in the sensor's units, message index, per-message n, status).
+
+    An interleaving sensor's message of ``n * samples`` values holds n traces: trace j is
+    ``data[j::n]``. It is stamped at receipt of its last trace, so trace j gets
+    ``stamp - (n - 1 - j) * period``. Any other sensor's message holds exactly one trace.
     """
-    samples = params.gpr_samples
+    samples = sensor.samples
+    assert samples is not None and sensor.trigger_period_s is not None, "measured_sensor fills them in"
     sizes = np.array([p.size for p in payloads], dtype=np.int64)
-    n = np.where(sizes % samples == 0, sizes // samples, 0)
+    if sensor.interleaved:
+        n = np.where(sizes % samples == 0, sizes // samples, 0)
+    else:
+        n = (sizes == samples).astype(np.int64)
     status = np.full(sizes.size, OK, dtype=np.uint8)
+    status[(n == 0) & (sizes != 0)] = WRONG_LENGTH
     status[sizes == 0] = EMPTY
-    status[(sizes % samples != 0)] = WRONG_LENGTH
     if n.sum() == 0:
         return np.empty(0), np.empty((0, samples), np.float32), np.empty(0, np.int64), n, status
     blocks = [np.asarray(p, dtype=np.float32).reshape(samples, k).T for p, k in zip(payloads, n, strict=True) if k]
     traces = np.concatenate(blocks)
     message = np.repeat(np.arange(sizes.size), n)
     position = np.arange(traces.shape[0]) - np.repeat(np.cumsum(n) - n, n)
-    back = (np.repeat(n, n) - 1 - position) * params.gpr_period_s
+    back = (np.repeat(n, n) - 1 - position) * sensor.trigger_period_s
     # After a host stall a backlog can be spread back past the previous message: keep the
     # trace order and hold such a stamp at the one before (counted as gpr_held_stamps).
     return np.maximum.accumulate(stamps[message] - back), traces, message, n.astype(np.int64), status
 
 
-def reasons(traces: np.ndarray, bound: float) -> np.ndarray:
-    """Why each raw trace is dropped (``KEPT`` if it is not)."""
+def reasons(traces: np.ndarray, sensor: GPRSensor) -> np.ndarray:
+    """Why each raw trace (in the sensor's units) is dropped (``KEPT`` if it is not).
+
+    In mV a sample beyond the bound is out of range. In counts a sample AT the bound is too: an
+    ADC clips at its full scale, so a clipped sample cannot be told from one beyond it.
+    """
     reason = np.full(traces.shape[0], KEPT, dtype=np.uint8)
     with np.errstate(invalid="ignore"):
-        reason[(np.abs(traces) > bound).any(axis=1)] = OUT_OF_RANGE
+        if sensor.units == "counts":
+            beyond = np.abs(traces) >= np.floor(sensor.bound_mv / sensor.scale + 1e-6)
+        else:
+            beyond = np.abs(traces * sensor.scale) > sensor.bound_mv
+        reason[beyond.any(axis=1)] = OUT_OF_RANGE
     reason[~np.isfinite(traces).all(axis=1)] = NOT_FINITE
     return reason
 
@@ -106,14 +144,20 @@ def stack_traces(
     )
 
 
-def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertParams) -> GPRResult:
-    """The whole GPR step on one sequence's messages, first put in stamp order (counted)."""
+def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], sensor: GPRSensor, stack_gap_factor: float) -> GPRResult:
+    """The whole GPR step on one sequence's messages, first put in stamp order (counted).
+
+    ``sensor`` is complete (``measured_sensor``). Traces come out in mV; a stack never spans a
+    gap longer than ``stack_gap_factor`` trigger periods.
+    """
+    assert sensor.trigger_period_s is not None
     order, unordered = sort_by_stamp(stamps)
     stamps, payloads = stamps[order], [payloads[i] for i in order]
-    raw_stamps, raw, message, n, status = split_messages(stamps, payloads, params)
-    reason = reasons(raw, params.gpr_bound_mv)
+    raw_stamps, counted, message, n, status = split_messages(stamps, payloads, sensor)
+    reason = reasons(counted, sensor)
+    raw = counted if sensor.scale == 1.0 else (counted * sensor.scale).astype(np.float32)
     keep = reason == KEPT
-    group = stack_groups(raw_stamps, params.stack, params.stack_gap_factor * params.gpr_period_s)
+    group = stack_groups(raw_stamps, sensor.stack, stack_gap_factor * sensor.trigger_period_s)
     stack_stamps, stacked, count, raw_stack = stack_traces(raw_stamps, raw, keep, group)
     groups_total = int(group.max()) + 1 if group.size else 0
     counts = {
@@ -127,7 +171,7 @@ def clean_gpr(stamps: np.ndarray, payloads: list[np.ndarray], params: ConvertPar
         "gpr_out_of_range_traces": int((reason == OUT_OF_RANGE).sum()),
         "gpr_not_finite_traces": int((reason == NOT_FINITE).sum()),
         "gpr_traces": int(stacked.shape[0]),
-        "gpr_partial_stacks": int((count < params.stack).sum()),
+        "gpr_partial_stacks": int((count < sensor.stack).sum()),
         "gpr_dropped_stacks": groups_total - int(stacked.shape[0]),
         "gpr_out_of_order": unordered,
     }

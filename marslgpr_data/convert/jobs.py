@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from enum import StrEnum
@@ -12,10 +11,7 @@ from .. import __version__
 from ..h5.attributes import Provenance, Source
 from ..topics import TopicMap
 from .params import ConvertParams
-from .sources import BagSource
-
-Progress = Callable[[int, int], None]
-"""Called with (messages read so far, messages in total)."""
+from .raw import LogSource
 
 
 @dataclass(frozen=True)
@@ -23,16 +19,17 @@ class ConvertJob:
     """Everything a worker needs to convert one sequence; paths only, no data."""
 
     name: str
-    bag: BagSource
-    pose_file: Path | None
+    source: LogSource
+    """The sequence's log (``ros.RosSource``, ``cmu.CmuGprSource``): what is read, and how."""
     output: Path
     params: ConvertParams
     topics: TopicMap
+    """The rig's description: topics of the roles, and the sensors."""
     dataset: str = "marslgpr"
     split: str | None = None
     """train, test or None: from the manifest that lists the sequence (see ``catalogue``)."""
     checksums: bool = True
-    """Record each source's sha256 (reads every byte of the bag: a bag's images included)."""
+    """Record each source's sha256 (reads every byte of the log: a bag's images included)."""
     allow_partial: bool = False
     """Convert what can be read of a damaged bag (messages lost are recorded as warnings)."""
 
@@ -56,18 +53,10 @@ class ConvertResult:
     seconds: float = 0.0
 
 
-def source_files(job: ConvertJob) -> list[Path]:
-    """Every file the conversion reads: the bag's files and the pose file."""
-    files = job.bag.files()
-    if job.pose_file is not None:
-        files.append(job.pose_file)
-    return files
-
-
 def provenance(job: ConvertJob) -> Provenance:
     """What a file converted by ``job`` records of its making, before the conversion's own
     counts, warnings and source sha256: sources (size, time), parameters, topics."""
-    files = source_files(job)
+    files = job.source.files()
     root = Provenance.root_of(files)
     return Provenance(
         dataset=job.dataset,
@@ -75,7 +64,7 @@ def provenance(job: ConvertJob) -> Provenance:
         sequence=job.name,
         toolkit_version=__version__,
         created=datetime.now(UTC).isoformat(timespec="seconds"),
-        source_format=str(job.bag.format),
+        source_format=str(job.source.format),
         source_root=str(root),
         sources=tuple(Source.of(p, root) for p in files),
         parameters=job.params.to_dict(),

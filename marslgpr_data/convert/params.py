@@ -8,13 +8,17 @@ from typing import Any
 
 from ..errors import ConfigError, ParameterError
 from ..platform import HUSKY, Platform
+from ..sensors import GPRSensor
 
 
 @dataclass(frozen=True)
 class ConvertParams:
-    gpr_bound_mv: float = 50.0
+    """Choices of one conversion. ``gpr_bound_mv`` and ``stack`` override the rig's sensor
+    description (``topics``) when given; None takes its values (MarsLGPR: +-50 mV, stacks of 3)."""
+
+    gpr_bound_mv: float | None = None
     """A raw trace with any sample beyond +-this (or not finite) is dropped (the paper's +-50 mV)."""
-    stack: int = HUSKY.gpr_stack
+    stack: int | None = None
     """Consecutive raw traces averaged into one (the paper's stacks of three)."""
     stack_gap_factor: float = 1.5
     """A stack never spans a gap longer than this many trigger periods."""
@@ -24,9 +28,9 @@ class ConvertParams:
     platform: Platform = field(default_factory=lambda: HUSKY)
 
     def __post_init__(self) -> None:
-        if not 1 <= self.stack <= 255:
+        if self.stack is not None and not 1 <= self.stack <= 255:
             raise ParameterError("stack", f"must be between 1 and 255, not {self.stack}")
-        if not self.gpr_bound_mv > 0:
+        if self.gpr_bound_mv is not None and not self.gpr_bound_mv > 0:
             raise ParameterError("gpr_bound_mv", f"must be positive, not {self.gpr_bound_mv:g}")
         if not self.stack_gap_factor >= 1:
             raise ParameterError("stack_gap_factor", f"must be at least 1, not {self.stack_gap_factor:g}")
@@ -36,14 +40,9 @@ class ConvertParams:
             if not getattr(self.platform, name) > 0:
                 raise ParameterError(name, f"must be positive, not {getattr(self.platform, name):g}")
 
-    @property
-    def gpr_samples(self) -> int:
-        return self.platform.gpr_samples
-
-    @property
-    def gpr_period_s(self) -> float:
-        """Trigger period of the GPR: spaces the traces of a multi-trace message back in time."""
-        return 1.0 / self.platform.gpr_rate_hz
+    def sensor(self, described: GPRSensor) -> GPRSensor:
+        """The GPR description with this conversion's overrides in place."""
+        return described.with_overrides(self.gpr_bound_mv, self.stack)
 
     def to_dict(self) -> dict[str, Any]:
         out = {f.name: getattr(self, f.name) for f in fields(self)}
@@ -63,23 +62,27 @@ class ConvertParams:
         kwargs = dict(values)
         if "platform" in kwargs:
             kwargs["platform"] = Platform.from_dict(kwargs["platform"])
-        for f in fields(cls):
-            if f.name in kwargs and f.name != "platform":
-                kind = type(getattr(_DEFAULT, f.name))
-                value = kwargs[f.name]
-                ok = (
-                    isinstance(value, bool)
-                    if kind is bool
-                    else isinstance(value, int | float) and not isinstance(value, bool)
-                )
-                if not ok or (kind is int and not isinstance(value, int)):
-                    raise ConfigError(
-                        f"conversion parameter {f.name} must be like {getattr(_DEFAULT, f.name)!r}, not {value!r}"
-                    )
+        for name, value in kwargs.items():
+            kind = _KINDS.get(name)
+            if kind is None or (value is None and name in _OVERRIDES):
+                continue
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            ok = isinstance(value, bool) if kind is bool else number
+            if not ok or (kind is int and not isinstance(value, int)):
+                like = "true or false" if kind is bool else "a whole number" if kind is int else "a number"
+                raise ConfigError(f"conversion parameter {name} must be {like}, not {value!r}")
         try:
             return cls(**kwargs)
         except ParameterError as exc:
             raise ConfigError(f"conversion parameters: {exc}") from None
 
 
-_DEFAULT = ConvertParams()
+_KINDS: dict[str, type] = {
+    "gpr_bound_mv": float,
+    "stack": int,
+    "stack_gap_factor": float,
+    "max_reference_gap_s": float,
+    "keep_raw": bool,
+}
+_OVERRIDES = ("gpr_bound_mv", "stack")
+"""Parameters that may be None: the rig's description decides."""

@@ -1,14 +1,16 @@
-"""Reference poses: the RTAB-Map pose file (TUM format), or the same poses from a topic."""
+"""Reference poses: the RTAB-Map pose file (TUM format), a pose topic, or positions only (a
+total station), tidied into increasing stamps."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import DataError
-from .timeline import header_seconds, in_time_order
+from .raw import Rows
+from .timeline import in_time_order
 
 TUM_COLUMNS = "stamp x y z qx qy qz qw"
 
@@ -17,16 +19,17 @@ TUM_COLUMNS = "stamp x y z qx qy qz qw"
 class Poses:
     stamps: np.ndarray
     position: np.ndarray
-    orientation: np.ndarray
+    orientation: np.ndarray | None
+    """Unit quaternions x y z w; None for a reference of positions only."""
     counts: dict[str, int]
 
 
-def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
-    given = stamps.size
-    rows = in_time_order(stamps, table, 7)
-    stamps, table = rows.stamps, rows.values
-    quat = table[:, 3:7]
-    norm = np.linalg.norm(quat, axis=1)
+def tidy_poses(rows: Rows, source: str) -> Poses:
+    """Sorted poses with repeated stamps dropped (counted); ``DataError`` for what cannot be aligned."""
+    given = len(rows)
+    width = rows.values.shape[1]
+    ordered = in_time_order(rows.stamps, rows.values, width)
+    stamps, table = ordered.stamps, ordered.values
     if stamps.size == 0:
         raise DataError(f"{source}: no reference poses; check the pose file or topic")
     if stamps.size == 1:
@@ -37,18 +40,23 @@ def _tidy(stamps: np.ndarray, table: np.ndarray, source: str) -> Poses:
         )
     if not np.isfinite(stamps).all() or not np.isfinite(table).all():
         raise DataError(f"{source}: a reference pose is not finite (NaN or inf); fix or remove it")
-    if np.any(norm < 1e-9):
-        raise DataError(f"{source}: a reference pose has a zero quaternion; fix or remove it")
+    orientation = None
+    if width == 7:
+        quat = table[:, 3:7]
+        norm = np.linalg.norm(quat, axis=1)
+        if np.any(norm < 1e-9):
+            raise DataError(f"{source}: a reference pose has a zero quaternion; fix or remove it")
+        orientation = quat / norm[:, None]
     counts = {
         "reference_poses": int(stamps.size),
-        "reference_out_of_order": rows.out_of_order,
-        "reference_duplicates": rows.duplicates,
-        "reference_conflicting_duplicates": rows.conflicts,
+        "reference_out_of_order": ordered.out_of_order,
+        "reference_duplicates": ordered.duplicates,
+        "reference_conflicting_duplicates": ordered.conflicts,
     }
-    return Poses(stamps, table[:, :3], quat / norm[:, None], counts)
+    return Poses(stamps, table[:, :3], orientation, counts)
 
 
-def read_tum(path: Path) -> Poses:
+def read_tum(path: Path) -> Rows:
     """Read ``stamp x y z qx qy qz qw`` lines; ``#`` comments and blank lines are skipped."""
     rows: list[list[float]] = []
     try:
@@ -72,24 +80,4 @@ def read_tum(path: Path) -> Poses:
             )
         rows.append(values)
     table = np.array(rows, dtype=np.float64).reshape(-1, 8)
-    return _tidy(table[:, 0], table[:, 1:], str(path))
-
-
-@dataclass
-class PoseStream:
-    """Reference poses from a ``nav_msgs/Odometry`` or ``geometry_msgs/PoseStamped`` topic."""
-
-    source: str = ""
-    stamps: list[float] = field(default_factory=list)
-    values: list[tuple[float, ...]] = field(default_factory=list)
-
-    def add(self, msg: object) -> None:
-        pose = msg.pose  # type: ignore[attr-defined]
-        pose = getattr(pose, "pose", pose)  # Odometry: PoseWithCovariance; PoseStamped: Pose
-        p, q = pose.position, pose.orientation
-        self.stamps.append(header_seconds(msg))
-        self.values.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-
-    def finish(self) -> Poses:
-        table = np.array(self.values, dtype=np.float64).reshape(-1, 7)
-        return _tidy(np.array(self.stamps, dtype=np.float64), table, self.source)
+    return Rows(table[:, 0], table[:, 1:])

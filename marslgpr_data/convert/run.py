@@ -20,14 +20,17 @@ from typing import Any
 
 from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
-from ..bags.formats import FORMAT_PREFERENCE
+from ..bags.formats import SOURCE_PREFERENCE
 from ..catalogue import Catalogue
 from ..errors import DataError, MarsLGPRError, ParameterError, UnreachableError, UsageError
 from ..h5.schema import SequenceFile
 from ..h5.validate import check_sidecar
-from ..topics import TopicMap, load_topics
+from ..h5.writer import DESTINATION_LOCK
+from ..topics import TopicMap, default_topics_path, load_topics
+from .cmu import CmuGprSource
 from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance
 from .params import ConvertParams
+from .raw import LogSource
 from .sources import find_sequences
 from .workers import die_with_parent
 
@@ -35,7 +38,7 @@ OnProgress = Callable[[str, int, int], None]
 """(sequence, messages read, messages in total)."""
 OnResult = Callable[[ConvertResult], None]
 OnPlan = Callable[[list[ConvertJob]], None]
-LOCK_NAME = ".marslgpr-convert.lock"
+LOCK_NAME = DESTINATION_LOCK
 """The lock file a conversion holds in its destination."""
 
 
@@ -63,33 +66,66 @@ def is_up_to_date(job: ConvertJob) -> bool:
     return not stale_reasons(job)
 
 
+def dataset_topics(dataset: str) -> TopicMap:
+    """The shipped rig description of a dataset (``manifests/topics/<dataset>.toml``)."""
+    path = default_topics_path().with_name(f"{dataset}.toml")
+    if not path.is_file():
+        known = sorted(p.stem for p in path.parent.glob("*.toml"))
+        raise ParameterError("dataset", f"has no shipped description {dataset!r}; known: {', '.join(known)}")
+    return load_topics(path)
+
+
+def _descriptions(topics: TopicMap | None) -> Callable[[LogSource], TopicMap]:
+    """The rig description of each source: the one given, else the shipped one of its log
+    format (MarsLGPR's for bags, CMU-GPR's for CMU-GPR folders)."""
+    cache: dict[str, TopicMap] = {}
+
+    def of(source: LogSource) -> TopicMap:
+        log_format = "cmu-gpr" if isinstance(source, CmuGprSource) else "ros"
+        if topics is not None:
+            if topics.log_format != log_format:
+                raise UsageError(
+                    f"{topics.source} describes {topics.log_format} logs, but {source.describe()} is not one; "
+                    "give a description of its kind (--topics), or none for the shipped one"
+                )
+            return topics
+        if log_format not in cache:
+            cache[log_format] = load_topics(default_topics_path(log_format))
+        return cache[log_format]
+
+    return of
+
+
 def plan_jobs(
     src: Path,
     dest: Path,
     *,
-    topics: TopicMap,
+    topics: TopicMap | None,
     params: ConvertParams,
     sequences: Sequence[str] | None = None,
     fmt: str | None = None,
     checksums: bool = True,
     allow_partial: bool = False,
 ) -> list[ConvertJob]:
-    if fmt is not None and fmt not in FORMAT_PREFERENCE:
-        raise ParameterError("fmt", f"must be one of {', '.join(FORMAT_PREFERENCE)}, not {fmt!r}")
-    found = find_sequences(src, topics, list(sequences) if sequences else None)
-    chosen = [seq for seq in found if fmt is None or fmt in seq.bags] if not sequences else found
+    """One job per sequence of ``src``; ``topics`` None takes the shipped description of each
+    sequence's log format."""
+    if fmt is not None and fmt not in SOURCE_PREFERENCE:
+        raise ParameterError("fmt", f"must be one of {', '.join(SOURCE_PREFERENCE)}, not {fmt!r}")
+    describe = _descriptions(topics)
+    ros_topics = topics if topics is not None and topics.log_format == "ros" else None
+    found = find_sequences(src, ros_topics or load_topics(), list(sequences) if sequences else None)
+    chosen = [seq for seq in found if fmt is None or fmt in seq.sources] if not sequences else found
     if not chosen:
-        raise UsageError(f"{src}: no sequence has a {fmt} bag")
-    catalogue = Catalogue.around(src, topics.name)
+        raise UsageError(f"{src}: no sequence has a {fmt} log")
+    catalogues: dict[str, Catalogue] = {}
     jobs = []
     for seq in chosen:
+        source = seq.pick(fmt)
+        rig = describe(source)
+        catalogue = catalogues.setdefault(rig.name, Catalogue.around(src, rig.name))
         dataset, split = catalogue.describe(seq.name)
         output = dest / f"{seq.name}.h5"
-        jobs.append(
-            ConvertJob(
-                seq.name, seq.pick(fmt), seq.pose_file, output, params, topics, dataset, split, checksums, allow_partial
-            )
-        )
+        jobs.append(ConvertJob(seq.name, source, output, params, rig, dataset, split, checksums, allow_partial))
     return jobs
 
 
@@ -120,8 +156,7 @@ def _run_one(job: ConvertJob, progress: Any = None) -> ConvertResult:
     except MarsLGPRError as exc:
         message = str(exc)
     except Exception as exc:  # a bag the checks above did not foresee: fail this sequence, not the run
-        sources = ", ".join(str(p) for p in job.bag.paths)
-        message = f"{sources}: unexpected {type(exc).__name__} ({exc}); please report it with the bag"
+        message = f"{job.source.describe()}: unexpected {type(exc).__name__} ({exc}); please report it with the log"
     return ConvertResult(
         job.name, ConvertStatus.FAILED, job.output, message=message, seconds=time.perf_counter() - start
     )
@@ -172,6 +207,7 @@ def convert(
     dest: str | Path,
     *,
     topics: TopicMap | str | Path | None = None,
+    dataset: str | None = None,
     params: ConvertParams | None = None,
     sequences: Sequence[str] | None = None,
     fmt: str | None = None,
@@ -187,12 +223,19 @@ def convert(
 ) -> list[ConvertResult]:
     """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each.
 
+    ``topics`` is the rig's description (a ``TopicMap`` or a TOML file); without it,
+    ``dataset`` names a shipped one (``marslgpr``, ``cmu-gpr``), and without either each
+    sequence gets the shipped description of its log format.
+
     One run at a time writes into ``dest`` (a lock; another run gets ``BusyError``), and the
     unfinished files of a run that was killed are removed first. Ctrl-C (``KeyboardInterrupt``)
     stops the workers and removes what they had half-written before it propagates.
     """
     src, dest = Path(src), Path(dest)
-    topic_map = topics if isinstance(topics, TopicMap) else load_topics(topics)
+    if topics is not None:
+        topic_map: TopicMap | None = topics if isinstance(topics, TopicMap) else load_topics(topics)
+    else:
+        topic_map = dataset_topics(dataset) if dataset is not None else None
     params = params or ConvertParams()
     if workers < 1:
         raise ParameterError("workers", f"must be at least 1, not {workers}")

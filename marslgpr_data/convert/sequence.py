@@ -1,143 +1,26 @@
-"""Convert one sequence: stream its bag once, clean and align, write one verified HDF5 file."""
+"""Convert one sequence: read its log once (any source), clean and align, write one verified HDF5 file."""
 
 from __future__ import annotations
 
-import hashlib
-import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .. import interrupt
-from ..atomic import fsync_directory, partial_path, write_file
-from ..bags.reader import BagReader
 from ..checksums import sha256
-from ..errors import DataError, OutputError
-from ..h5.attributes import Provenance
-from ..h5.schema import sequence_image
-from ..h5.validate import sidecar, validate_file, write_checksum
-from ..topics import REQUIRED_ROLES, TopicMap
+from ..errors import DataError
+from ..h5.writer import write_sequence_file
+from ..sensors import GPRSensor
 from ..words import plural
-from .align import align
-from .gpr import GPRResult, clean_gpr
-from .jobs import ConvertJob, ConvertResult, ConvertStatus, Progress, provenance, source_files
-from .params import ConvertParams
-from .poses import Poses, PoseStream, read_tum
-from .streams import ImuStream, OdomStream, WheelStream
-from .timeline import header_seconds
-
-
-@dataclass
-class RawStreams:
-    """What one pass over a bag gives: the streams of each role, before cleaning."""
-
-    source: str
-    gpr_stamps: np.ndarray
-    gpr_payloads: list[np.ndarray]
-    imu: ImuStream
-    wheels: WheelStream
-    odom: OdomStream
-    reference: PoseStream | None
-    warnings: list[str] = field(default_factory=list)
-    """Messages the container declares but that could not be read (only with ``allow_partial``)."""
-
-
-def _check_counts(
-    source: str, declared: dict[str, int], read: dict[str, int], roles: dict[str, list[str]], allow_partial: bool
-) -> list[str]:
-    """Compare what was read with what the container declares (index, summary or metadata.yaml).
-
-    A damaged chunk or a truncated file can make a reader stop early or skip records without
-    an error; a count that does not match is then the only sign of lost messages.
-    """
-    lost = [
-        f"{'/'.join(roles[topic])} ({topic}): read {read.get(topic, 0)} of the {count} messages the bag declares"
-        for topic, count in declared.items()
-        if read.get(topic, 0) != count
-    ]
-    if lost and not allow_partial:
-        raise DataError(
-            f"{source}: {'; '.join(lost)}; the bag is damaged: download it again, "
-            "or convert with allow_partial (--allow-partial) to keep what can be read (recorded as a warning)"
-        )
-    return lost
-
-
-def _roles_by_topic(reader: BagReader, topics: TopicMap) -> dict[str, list[str]]:
-    """The roles each wanted topic of the bag serves; ``DataError`` for a required one it lacks."""
-    available = reader.topics
-    wanted = {name: role for name, role in topics.roles.items() if name in REQUIRED_ROLES}
-    for name, role in wanted.items():
-        if role.topic not in available and not role.optional:
-            have = ", ".join(sorted(available)) or "none"
-            raise DataError(
-                f"{reader.name}: no topic {role.topic} for role '{name}'; the bag has {have}. "
-                "Give a topics file (topics=, --topics) that maps the roles to this bag's topics"
-            )
-    by_topic: dict[str, list[str]] = {}
-    for name, role in wanted.items():
-        if role.topic in available:
-            by_topic.setdefault(role.topic, []).append(name)
-    if topics.reference_topic is not None:
-        if topics.reference_topic not in available:
-            raise DataError(
-                f"{reader.name}: no reference pose topic {topics.reference_topic}; "
-                f"the bag has {', '.join(sorted(available))}"
-            )
-        by_topic.setdefault(topics.reference_topic, []).append("reference")
-    return by_topic
-
-
-def _read_bag(job: ConvertJob, progress: Progress | None) -> RawStreams:
-    """One pass over the bag: every message of the wanted topics into its role's stream."""
-    topics = job.topics
-    with BagReader(list(job.bag.paths)) as reader:
-        available = reader.topics
-        by_topic = _roles_by_topic(reader, topics)
-        reference_topic = topics.reference_topic
-        declared = {t: available[t].count for t in by_topic}
-        total = sum(declared.values())
-        gpr_stamps: list[float] = []
-        gpr_payloads: list[np.ndarray] = []
-        imu, odom = ImuStream(), OdomStream()
-        wheels = WheelStream(
-            topics.wheel_joints(), str(topics.role("wheels").options.get("units", "radians")), source=reader.name
-        )
-        reference = PoseStream(source=f"{reader.name} topic {reference_topic}")
-        sinks = {"imu": imu.add, "wheels": wheels.add, "odom": odom.add, "reference": reference.add}
-        read: dict[str, int] = dict.fromkeys(by_topic, 0)
-        done = 0
-        for topic, _, msg in reader.messages(list(by_topic)):
-            read[topic] += 1
-            for role in by_topic[topic]:
-                if role == "gpr":
-                    gpr_stamps.append(header_seconds(msg))
-                    # A copy: the deserialized array is a view that would keep the read buffer alive.
-                    gpr_payloads.append(np.array(msg.trace, dtype=np.float32))  # type: ignore[attr-defined]
-                else:
-                    sinks[role](msg)
-            done += 1
-            if done % 5000 == 0:
-                interrupt.checkpoint()
-                if progress is not None:
-                    progress(done, total)
-        if progress is not None:
-            progress(done, total)
-        lost = _check_counts(reader.name, declared, read, by_topic, job.allow_partial)
-    return RawStreams(
-        source=reader.name,
-        gpr_stamps=np.array(gpr_stamps, dtype=np.float64),
-        gpr_payloads=gpr_payloads,
-        imu=imu,
-        wheels=wheels,
-        odom=odom,
-        reference=reference if reference_topic is not None else None,
-        warnings=lost,
-    )
+from .align import align, reference_heading
+from .gpr import EMPTY, WRONG_LENGTH, GPRResult, clean_gpr, measured_sensor
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance
+from .poses import tidy_poses
+from .raw import Progress, RawStreams
+from .streams import imu_arrays, odom_arrays, wheel_arrays
 
 
 class _SourceHasher:
@@ -176,17 +59,27 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     """
     start = time.perf_counter()
     before = provenance(job)  # sizes and times as they were when reading began
-    with _SourceHasher(source_files(job), job.checksums) as hasher:
+    with _SourceHasher(job.source.files(), job.checksums) as hasher:
         # Hashing overlaps with reading; without checksums only size and time are recorded.
-        raw = _read_bag(job, progress)
-        gpr = _clean_gpr(job, raw)
-        arrays, counts = _sensor_arrays(job.params, raw, gpr)
-        arrays.update(_aligned_arrays(job, raw, gpr, arrays, counts))
+        raw = job.source.read(job.topics, job.allow_partial, progress)
+        sensor, measured = _sensor(job, raw)
+        gpr = _clean_gpr(raw, sensor, job.params.stack_gap_factor)
+        arrays, counts = _sensor_arrays(job, raw, gpr)
+        heading = _align_reference(job, raw, gpr, arrays, counts)
         digests = hasher.result()
     warnings = [*raw.warnings, *_warnings(counts)]
     sources = tuple(replace(s, sha256=d) for s, d in zip(before.sources, digests, strict=True))
-    made = replace(before, sources=sources, counts=counts, warnings=tuple(warnings))
-    _write_atomically(job.name, job.output, arrays, made)
+    streams = tuple(g for g in ("gpr", "imu", "wheels", "odom", "reference") if f"{g}/stamps" in arrays)
+    made = replace(
+        before,
+        sources=sources,
+        gpr={**sensor.to_dict(), "measured": measured},
+        streams=streams,
+        heading_source=heading,
+        counts=counts,
+        warnings=tuple(warnings),
+    )
+    write_sequence_file(job.name, job.output, arrays, made)
     return ConvertResult(
         job.name,
         ConvertStatus.CONVERTED,
@@ -197,19 +90,48 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     )
 
 
-def _clean_gpr(job: ConvertJob, raw: RawStreams) -> GPRResult:
+def _sensor(job: ConvertJob, raw: RawStreams) -> tuple[GPRSensor, list[str]]:
+    """The GPR description this conversion uses (the user's overrides in place, the rest
+    measured from the data), and which of its values were measured."""
+    described = job.params.sensor(job.topics.gpr)
     if raw.gpr_stamps.size == 0:
-        raise DataError(f"{raw.source}: no GPR messages on {job.topics.role('gpr').topic}; nothing to convert")
-    gpr = clean_gpr(raw.gpr_stamps, raw.gpr_payloads, job.params)
+        where = job.topics.role("gpr").topic or "its GPR file"
+        raise DataError(f"{raw.source}: no GPR messages on {where}; nothing to convert")
+    sensor = measured_sensor(described, raw.gpr_stamps, raw.gpr_payloads, raw.source)
+    measured = [k for k in ("samples", "trigger_period_s") if getattr(described, k) is None]
+    return sensor, measured
+
+
+def _clean_gpr(raw: RawStreams, sensor: GPRSensor, stack_gap_factor: float) -> GPRResult:
+    gpr = clean_gpr(raw.gpr_stamps, raw.gpr_payloads, sensor, stack_gap_factor)
     if gpr.stamps.size == 0:
-        raise DataError(f"{raw.source}: none of the {raw.gpr_stamps.size} GPR messages holds a usable trace")
+        raise DataError(
+            f"{raw.source}: none of the {raw.gpr_stamps.size} GPR messages holds a usable trace "
+            f"({_why_none(raw, gpr, sensor)})"
+        )
     return gpr
 
 
-def _sensor_arrays(
-    params: ConvertParams, raw: RawStreams, gpr: GPRResult
-) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-    """The GPR, IMU, odometry and wheel datasets, and what was counted making them."""
+def _why_none(raw: RawStreams, gpr: GPRResult, sensor: GPRSensor) -> str:
+    status, n = gpr.message_status, gpr.counts
+    if (status == WRONG_LENGTH).any():
+        sizes = sorted({p.size for p in raw.gpr_payloads if p.size and p.size != sensor.samples})[:3]
+        return (
+            f"{plural(int((status == WRONG_LENGTH).sum()), 'message')} of {', '.join(map(str, sizes))} values, "
+            f"where the description says samples = {sensor.samples}"
+            + (" (interleaved: a multiple of it)" if sensor.interleaved else "")
+            + "; set samples in [roles.gpr] of the topics file"
+        )
+    if (status == EMPTY).all():
+        return "every message is empty"
+    return (
+        f"{plural(n['gpr_out_of_range_traces'], 'trace')} beyond +-{sensor.bound_mv:g} mV, "
+        f"{plural(n['gpr_not_finite_traces'], 'trace')} not finite: check units and scale in [roles.gpr]"
+    )
+
+
+def _sensor_arrays(job: ConvertJob, raw: RawStreams, gpr: GPRResult) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """The GPR, IMU, odometry and wheel datasets (the streams the log has), and the counts."""
     arrays: dict[str, np.ndarray] = {
         "gpr/stamps": gpr.stamps,
         "gpr/traces": gpr.traces,
@@ -222,37 +144,56 @@ def _sensor_arrays(
         "gpr/messages/n_traces": gpr.message_n_traces,
         "gpr/messages/status": gpr.message_status,
     }
-    if params.keep_raw:
+    if job.params.keep_raw:
         arrays["gpr/raw/traces"] = gpr.raw_traces
-    counts = dict(gpr.counts)
-    for part, part_counts in (raw.imu.finish(), raw.odom.finish(), raw.wheels.finish(params.platform)):
+    counts = {**raw.counts, **gpr.counts}
+    parts = []
+    if raw.imu is not None:
+        parts.append(imu_arrays(raw.imu))
+    if raw.odom is not None:
+        parts.append(odom_arrays(raw.odom))
+    if raw.wheels is not None and job.topics.wheels is not None:
+        parts.append(wheel_arrays(raw.wheels, job.topics.wheels, job.params.platform))
+    for part, part_counts in parts:
         arrays.update(part)
         counts.update(part_counts)
     return arrays, counts
 
 
-def _aligned_arrays(
+def _align_reference(
     job: ConvertJob, raw: RawStreams, gpr: GPRResult, arrays: dict[str, np.ndarray], counts: dict[str, int]
-) -> dict[str, np.ndarray]:
-    """The reference poses, and the reference and the encoders at every GPR stamp."""
-    poses = _reference(job, raw)
+) -> str:
+    """Add the reference poses, and the reference and the encoders at every GPR stamp, to
+    ``arrays``; return where the heading comes from (``reference``, ``imu`` or ``track``)."""
+    assert raw.reference is not None, "every source yields a reference or raises"
+    source = raw.reference_source or raw.source
+    poses = tidy_poses(raw.reference, source)
     counts.update(poses.counts)
-    aligned = align(poses.stamps, poses.position, poses.orientation, gpr.stamps, job.params.max_reference_gap_s)
+    heading, heading_source = None, "reference"
+    if poses.orientation is None:
+        imu = (arrays["imu/stamps"], arrays["imu/yaw"]) if "imu/stamps" in arrays else None
+        wheels = None
+        if "wheels/stamps" in arrays:
+            wheels = (arrays["wheels/stamps"], arrays["wheels/distance"].mean(axis=1))
+        heading, heading_source = reference_heading(poses.stamps, poses.position, imu, wheels)
+    aligned = align(
+        poses.stamps, poses.position, poses.orientation, gpr.stamps, job.params.max_reference_gap_s, heading
+    )
     if not aligned["aligned/valid"].any():
         raise DataError(
-            f"{job.pose_file or raw.source}: the reference poses "
+            f"{source}: the reference poses "
             f"({poses.stamps[0]:.1f} to {poses.stamps[-1]:.1f} s) "
             f"do not overlap the GPR data ({gpr.stamps[0]:.1f} to {gpr.stamps[-1]:.1f} s); "
             "is it the pose file of this sequence?"
         )
     counts["aligned_masked"] = int((~aligned["aligned/valid"]).sum())
-    return {
-        **aligned,
-        "reference/stamps": poses.stamps,
-        "reference/position": poses.position,
-        "reference/orientation": poses.orientation,
-        "aligned/wheel_distance": _wheel_distance(arrays, gpr.stamps),
-    }
+    arrays.update(aligned)
+    arrays["reference/stamps"] = poses.stamps
+    arrays["reference/position"] = poses.position
+    if poses.orientation is not None:
+        arrays["reference/orientation"] = poses.orientation
+    arrays["aligned/wheel_distance"] = _wheel_distance(arrays, gpr.stamps)
+    return heading_source
 
 
 def _warnings(counts: dict[str, int]) -> list[str]:
@@ -273,63 +214,12 @@ def _warnings(counts: dict[str, int]) -> list[str]:
     return out
 
 
-def _reference(job: ConvertJob, raw: RawStreams) -> Poses:
-    if raw.reference is not None:
-        return raw.reference.finish()
-    if job.pose_file is None:
-        expected = job.topics.reference_path(job.name)
-        raise DataError(
-            f"{raw.source}: no reference pose file {expected} found beside the bag; "
-            "put it there or name a reference topic in a topics file (topics=, --topics)"
-        )
-    return read_tum(job.pose_file)
-
-
 def _wheel_distance(arrays: dict[str, np.ndarray], stamps: np.ndarray) -> np.ndarray:
-    wheel_stamps = arrays["wheels/stamps"]
     out = np.full(stamps.size, np.nan)
-    if wheel_stamps.size < 2:
+    wheel_stamps = arrays.get("wheels/stamps")
+    if wheel_stamps is None or wheel_stamps.size < 2:
         return out
     along = arrays["wheels/distance"].mean(axis=1)
     inside = (stamps >= wheel_stamps[0]) & (stamps <= wheel_stamps[-1])
     out[inside] = np.interp(stamps[inside], wheel_stamps, along)
     return out
-
-
-def _write_atomically(name: str, output: Path, arrays: dict[str, np.ndarray], made: Provenance) -> None:
-    """Write, read back and check, rename into place, give the ``.sha256``; or leave nothing.
-
-    The old ``.sha256`` goes first and the new one comes last: wherever a kill lands, a file
-    and a ``.sha256`` beside it always belong together, and a file without one reads as an
-    unfinished conversion (``validate`` says so, ``convert`` does it again).
-    """
-    tmp = partial_path(output)
-    renamed = False
-    try:
-        image = sequence_image(arrays, made)
-        digest = hashlib.sha256(image).hexdigest()
-        output.parent.mkdir(parents=True, exist_ok=True)
-        write_file(tmp, image)
-        del image
-        problems = validate_file(tmp, check_sources=False, with_sidecar=False)
-        if problems:
-            raise OutputError(
-                f"{name}: the written file {output} failed its own check ({problems[0]}); nothing was kept. "
-                "If the destination disk is sound, please report this with the source bag"
-            )
-        sidecar(output).unlink(missing_ok=True)
-        os.replace(tmp, output)
-        renamed = True
-        write_checksum(output, digest)
-        fsync_directory(output.parent)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        if renamed:  # no .sha256 could be written: the new file is not kept either
-            output.unlink(missing_ok=True)
-        raise OutputError(
-            f"{name}: cannot write {output} ({exc.strerror or exc}); "
-            "free space on the destination (or fix its permissions) and run again"
-        ) from exc
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

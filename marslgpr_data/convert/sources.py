@@ -1,58 +1,61 @@
-"""Find the sequences under a source path, and the bags each one has in which formats.
+"""Find the sequences under a source path, and the logs each one has in which formats.
 
 A sequence is a directory holding something named after it (``<name>/ros1/<name>.bag``,
 ``<name>/<name>_poses.txt``, a ROS2 bag directory ``<name>/`` with ``metadata.yaml``, ...), or a
-loose bag file (``<name>.bag``, split ``<name>_0.bag`` ``<name>_1.bag``, ``<name>.mcap``).
-SRC is either one sequence or a directory of them.
+loose bag file (``<name>.bag``, split ``<name>_0.bag`` ``<name>_1.bag``, ``<name>.mcap``), or a
+CMU-GPR folder (one holding ``gpr_meas.csv``) or archive (a ``.zip`` holding one). A CMU-GPR
+folder or archive named like the dataset's archives (``...-cmu-gpr``) belongs to the directory
+it lies in (``A.0/1613063428-0-gates_g-cmu-gpr.zip`` is sequence ``A.0``). SRC is either one
+sequence or a directory of them.
 
 When a sequence is present in several formats it is converted once, from the first format of
-``bags.formats.FORMAT_PREFERENCE`` it has (or the one ``fmt`` names).
+``SOURCE_PREFERENCE`` it has (or the one ``fmt`` names).
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ..bags.formats import FILE_SUFFIXES, FORMAT_PREFERENCE, BagFormat
+from ..bags.cmu_gpr import CMU_GPR_FILES, find_cmu_gpr
+from ..bags.formats import CMU_GPR, CMU_GPR_ZIP, FILE_SUFFIXES, FORMAT_PREFERENCE, SOURCE_PREFERENCE, BagFormat
 from ..errors import UsageError
 from ..topics import TopicMap
+from .cmu import CmuGprSource
+from .raw import LogSource
+from .ros import RosSource
 
-FORMAT_DIRS = {*FORMAT_PREFERENCE, "ros2", "bags", "bag"}
+FORMAT_DIRS = {*FORMAT_PREFERENCE, "ros2", "bags", "bag", CMU_GPR}
 """Directory names that say how a sequence is stored, never which sequence it is."""
 _SPLIT = re.compile(r"^(?P<name>.+?)(?:_\d+)?$")
 _MAX_DEPTH = 3
-
-
-@dataclass(frozen=True)
-class BagSource:
-    format: str
-    paths: tuple[Path, ...]
-
-    def files(self) -> list[Path]:
-        out: list[Path] = []
-        for path in self.paths:
-            out.extend([path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file()))
-        return out
+_CMU_GPR_CSV = CMU_GPR_FILES["gpr"][0]
 
 
 @dataclass
-class SequenceSource:
+class FoundSequence:
+    """One sequence under SRC: its log in each format found, and its pose file (bags)."""
+
     name: str
-    bags: dict[str, BagSource] = field(default_factory=dict)
+    sources: dict[str, LogSource] = field(default_factory=dict)
     pose_file: Path | None = None
 
-    def pick(self, fmt: str | None = None) -> BagSource:
+    def pick(self, fmt: str | None = None) -> LogSource:
         if fmt is not None:
-            if fmt not in self.bags:
-                have = ", ".join(self.bags) or "none"
-                raise UsageError(f"sequence {self.name} has no {fmt} bag (it has {have}); pick one of those")
-            return self.bags[fmt]
-        for candidate in FORMAT_PREFERENCE:
-            if candidate in self.bags:
-                return self.bags[candidate]
-        raise UsageError(f"sequence {self.name} has no bag")
+            if fmt not in self.sources:
+                have = ", ".join(self.sources) or "none"
+                raise UsageError(f"sequence {self.name} has no {fmt} log (it has {have}); pick one of those")
+            return self._with_poses(self.sources[fmt])
+        for candidate in SOURCE_PREFERENCE:
+            if candidate in self.sources:
+                return self._with_poses(self.sources[candidate])
+        raise UsageError(f"sequence {self.name} has no log")
+
+    def _with_poses(self, source: LogSource) -> LogSource:
+        if isinstance(source, RosSource):
+            return replace(source, pose_file=self.pose_file, sequence=self.name)
+        return source
 
 
 def _ros2_format(bag_dir: Path) -> str:
@@ -62,7 +65,11 @@ def _ros2_format(bag_dir: Path) -> str:
 
 
 def _sequence_name(path: Path) -> str:
-    """A bag's sequence name: its stem without a split suffix (``NAME_0.bag``, ``NAME_0.mcap``)."""
+    """A log's sequence name: a bag's stem without a split suffix (``NAME_0.bag``, ``NAME_0.mcap``);
+    a CMU-GPR archive's (or its extracted folder's) directory."""
+    stem = path.name.removesuffix(".zip")
+    if stem.endswith(CMU_GPR) and path.parent.name:
+        return path.parent.name
     if path.is_dir():
         return path.name
     match = _SPLIT.match(path.stem)
@@ -80,6 +87,8 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
     found: list[tuple[str, str, Path]] = []
     if (directory / "metadata.yaml").is_file():
         return [(directory.name, _ros2_format(directory), directory)]
+    if (directory / _CMU_GPR_CSV).is_file():
+        return [(_sequence_name(directory), CMU_GPR, directory)]
     try:
         entries = sorted(directory.iterdir())
     except OSError:
@@ -91,6 +100,8 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
             found.extend(_scan(entry, depth + 1))
         elif entry.suffix in FILE_SUFFIXES:
             found.append((_sequence_name(entry), FILE_SUFFIXES[entry.suffix], entry))
+        elif entry.suffix.lower() == ".zip" and find_cmu_gpr(entry) is not None:
+            found.append((_sequence_name(entry), CMU_GPR_ZIP, entry))
     return found
 
 
@@ -103,16 +114,16 @@ def _owner(src: Path, path: Path, bag_name: str) -> str:
     return folders[0]
 
 
-def _collect(found: list[tuple[str, str, Path]], owner_of) -> dict[str, SequenceSource]:  # type: ignore[no-untyped-def]
-    """Group bags into sequences. Of several ROS1 bag sets in one sequence, the one named after
+def _collect(found: list[tuple[str, str, Path]], owner_of) -> dict[str, FoundSequence]:  # type: ignore[no-untyped-def]
+    """Group logs into sequences. Of several ROS1 bag sets in one sequence, the one named after
     it is taken (split parts in part order); a set that cannot be chosen is an error."""
     groups: dict[str, dict[str, dict[str, list[Path]]]] = {}
     for name, fmt, path in found:
         owner = owner_of(path, name)
         groups.setdefault(owner, {}).setdefault(fmt, {}).setdefault(name, []).append(path)
-    sequences: dict[str, SequenceSource] = {}
+    sequences: dict[str, FoundSequence] = {}
     for owner, formats in groups.items():
-        seq = sequences[owner] = SequenceSource(owner)
+        seq = sequences[owner] = FoundSequence(owner)
         for fmt, sets in formats.items():
             chosen = sets.get(owner) or (next(iter(sets.values())) if len(sets) == 1 else None)
             if chosen is None:
@@ -120,10 +131,18 @@ def _collect(found: list[tuple[str, str, Path]], owner_of) -> dict[str, Sequence
                     f"sequence {owner}: several {fmt} bags ({', '.join(sorted(sets))}) and none named {owner}; "
                     "convert one of them directly"
                 )
-            # Split files are read together in part order; a bag directory stands alone.
-            parts = tuple(sorted(chosen, key=_split_index)) if all(p.is_file() for p in chosen) else (chosen[0],)
-            seq.bags[fmt] = BagSource(fmt, parts)
+            seq.sources[fmt] = _source(fmt, chosen)
     return sequences
+
+
+def _source(fmt: str, paths: list[Path]) -> LogSource:
+    if fmt in (CMU_GPR, CMU_GPR_ZIP):
+        folder = find_cmu_gpr(paths[0])
+        assert folder is not None, "found by _scan"
+        return CmuGprSource(folder)
+    # Split files are read together in part order; a bag directory stands alone.
+    parts = tuple(sorted(paths, key=_split_index)) if all(p.is_file() for p in paths) else (paths[0],)
+    return RosSource(fmt, parts)
 
 
 def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicMap) -> Path | None:
@@ -139,12 +158,16 @@ def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicM
 
 def _file_format(path: Path) -> str:
     fmt = FILE_SUFFIXES.get(path.suffix)
+    if fmt is None and path.suffix.lower() == ".zip" and find_cmu_gpr(path) is not None:
+        return CMU_GPR_ZIP
     if fmt is None:
-        raise UsageError(f"{path}: not a bag (.bag, .mcap, .db3 or a ROS2 bag directory)")
+        raise UsageError(
+            f"{path}: not a log this toolkit reads (.bag, .mcap, .db3, a ROS2 bag directory, a CMU-GPR folder or .zip)"
+        )
     return fmt
 
 
-def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) -> list[SequenceSource]:
+def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) -> list[FoundSequence]:
     """Every sequence under ``src`` (or ``src`` itself), optionally only those in ``names``."""
     if not src.exists():
         raise UsageError(f"{src}: no such file or directory")
@@ -154,19 +177,22 @@ def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) 
         home = src.parent
     else:
         found = _scan(src)
-        is_one = (src / "metadata.yaml").is_file() or any(n == src.name for n, _, _ in found)
+        is_one = (src / "metadata.yaml").is_file() or (src / _CMU_GPR_CSV).is_file()
+        is_one = is_one or any(n == src.name for n, _, _ in found)
         single, home = (src.name if is_one else None), src
     if single is not None:
         sequences = _collect(found, lambda path, name: single)
     else:
         sequences = _collect(found, lambda path, name: _owner(src, path, name))
     for seq in sequences.values():
+        if topics.reference_file is None or not any(isinstance(v, RosSource) for v in seq.sources.values()):
+            continue  # a CMU-GPR log carries its reference
         if single is not None:
             # A lone bag's pose file may sit a level or two up, beside the format directories.
             near, far = [home], list(home.parents)[:2]
         else:
-            bag = seq.pick().paths[0]
-            near = [src / seq.name, *[p for p in bag.parents if src in p.parents][:3]]
+            first = seq.pick().files()[0]
+            near = [src / seq.name, *[p for p in first.parents if src in p.parents][:3]]
             far = [src, *list(src.parents)[:2]]
         seq.pose_file = _find_pose_file(seq.name, near, far, topics)
     if names:
@@ -177,5 +203,7 @@ def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) 
             )
         return [sequences[n] for n in names]
     if not sequences:
-        raise UsageError(f"{src}: no bags found (.bag, .mcap, .db3 or ROS2 bag directories)")
+        raise UsageError(
+            f"{src}: no logs found (.bag, .mcap, .db3, ROS2 bag directories, CMU-GPR folders or .zip archives)"
+        )
     return [sequences[n] for n in sorted(sequences)]

@@ -1,17 +1,17 @@
-"""IMU, wheel and odometry streams: from messages to arrays, as the paper uses them."""
+"""IMU, wheel and odometry streams: from a log's rows to the file's arrays, as the paper uses them."""
 
 from __future__ import annotations
-
-from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..errors import DataError
 from ..platform import Platform
-from ..topics import WHEEL_JOINTS
-from .timeline import header_seconds, in_time_order
+from ..sensors import WheelSensor
+from .raw import Rows
+from .timeline import in_time_order
+
+Arrays = dict[str, np.ndarray]
+Counts = dict[str, int]
 
 
 def yaw_of(quaternions: np.ndarray) -> np.ndarray:
@@ -31,106 +31,68 @@ def orientation_and_yaw(quaternions: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return unit, yaw
 
 
-@dataclass
-class ImuStream:
-    stamps: list[float] = field(default_factory=list)
-    values: list[tuple[float, ...]] = field(default_factory=list)
-
-    def add(self, msg: object) -> None:
-        q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration  # type: ignore[attr-defined]
-        self.stamps.append(header_seconds(msg))
-        self.values.append((q.x, q.y, q.z, q.w, w.x, w.y, w.z, a.x, a.y, a.z))
-
-    def finish(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        rows = in_time_order(self.stamps, self.values, 10)
-        quat, yaw = orientation_and_yaw(rows.values[:, :4])
-        arrays = {
-            "imu/stamps": rows.stamps,
-            "imu/orientation": quat,
-            "imu/yaw": yaw,
-            "imu/angular_velocity": rows.values[:, 4:7],
-            "imu/linear_acceleration": rows.values[:, 7:10],
-        }
-        return arrays, rows.counts("imu", len(self.stamps))
+def imu_arrays(rows: Rows) -> tuple[Arrays, Counts]:
+    """Rows of ``raw.IMU_COLUMNS``."""
+    ordered = in_time_order(rows.stamps, rows.values, 10)
+    quat, yaw = orientation_and_yaw(ordered.values[:, :4])
+    arrays = {
+        "imu/stamps": ordered.stamps,
+        "imu/orientation": quat,
+        "imu/yaw": yaw,
+        "imu/angular_velocity": ordered.values[:, 4:7],
+        "imu/linear_acceleration": ordered.values[:, 7:10],
+    }
+    return arrays, ordered.counts("imu", len(rows))
 
 
-@dataclass
-class WheelStream:
-    """Wheel joints; ``units`` is ``radians`` (joint positions) or ``ticks`` (encoder counts)."""
+def wheel_arrays(rows: Rows, sensor: WheelSensor, platform: Platform) -> tuple[Arrays, Counts]:
+    """Rows of the sensor's columns: joint angles or ticks (left side first), or one distance.
 
-    joints: Mapping[str, str]
-    units: str = "radians"
-    stamps: list[float] = field(default_factory=list)
-    positions: list[list[float]] = field(default_factory=list)
-    source: str = ""
-
-    def add(self, msg: object) -> None:
-        names = list(msg.name)  # type: ignore[attr-defined]
-        try:
-            index = [names.index(self.joints[w]) for w in WHEEL_JOINTS]
-        except ValueError:
-            missing = [self.joints[w] for w in WHEEL_JOINTS if self.joints[w] not in names]
-            raise DataError(
-                f"{self.source}: wheel joints {missing} not in a joint_states message (it has {names}); "
-                "set [roles.wheels] joints in your topics file (topics=, --topics)"
-            ) from None
-        position = msg.position  # type: ignore[attr-defined]
-        if len(position) != len(names):
-            raise DataError(
-                f"{self.source}: a joint_states message names {len(names)} joints but has {len(position)} positions"
-            )
-        self.stamps.append(header_seconds(msg))
-        self.positions.append([float(position[i]) for i in index])
-
-    def finish(self, platform: Platform) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        rows = in_time_order(self.stamps, self.positions, 4)
-        stamps, position = rows.stamps, rows.values
-        if self.units == "ticks":
-            metres = position / platform.ticks_per_metre
-        elif self.units == "radians":
-            metres = position * platform.wheel_radius
-        else:
-            raise DataError(f"{self.source}: wheel units must be 'radians' or 'ticks', not {self.units!r}")
-        metres = metres - metres[:1]
-        # WHEEL_JOINTS order: front_left, rear_left, front_right, rear_right; average per side.
-        distance = np.column_stack([metres[:, 0:2].mean(axis=1), metres[:, 2:4].mean(axis=1)])
-        linear = np.zeros(stamps.size)
-        angular = np.zeros(stamps.size)
-        if stamps.size > 1:
-            dt = np.diff(stamps)
-            v_left, v_right = (np.diff(distance, axis=0) / dt[:, None]).T
-            # The paper's differential drive: v = (v_r + v_l) / 2, omega = (v_r - v_l) / W.
-            linear[1:] = 0.5 * (v_right + v_left)
+    Each side's distance is the mean of its joints; from a single signed distance both sides
+    get it, and the yaw rate the encoders cannot give is NaN.
+    """
+    ordered = in_time_order(rows.stamps, rows.values, len(sensor.columns))
+    stamps, position = ordered.stamps, ordered.values
+    if sensor.units == "ticks":
+        metres = position / platform.ticks_per_metre
+    elif sensor.units == "radians":
+        metres = position * platform.wheel_radius
+    else:
+        metres = position
+    metres = metres - metres[:1]
+    if sensor.units == "metres":
+        distance = np.column_stack([metres[:, 0], metres[:, 0]])
+    else:
+        n_left = len(sensor.left)
+        distance = np.column_stack([metres[:, :n_left].mean(axis=1), metres[:, n_left:].mean(axis=1)])
+    linear = np.zeros(stamps.size)
+    angular = np.zeros(stamps.size) if sensor.units != "metres" else np.full(stamps.size, np.nan)
+    if stamps.size > 1:
+        dt = np.diff(stamps)
+        v_left, v_right = (np.diff(distance, axis=0) / dt[:, None]).T
+        # The paper's differential drive: v = (v_r + v_l) / 2, omega = (v_r - v_l) / W.
+        linear[1:] = 0.5 * (v_right + v_left)
+        if sensor.units != "metres":
             angular[1:] = (v_right - v_left) / platform.wheel_separation
-        arrays = {
-            "wheels/stamps": stamps,
-            "wheels/position": position,
-            "wheels/distance": distance,
-            "wheels/linear_velocity": linear,
-            "wheels/angular_velocity": angular,
-        }
-        return arrays, rows.counts("wheel", len(self.stamps))
+    arrays = {
+        "wheels/stamps": stamps,
+        "wheels/position": position,
+        "wheels/distance": distance,
+        "wheels/linear_velocity": linear,
+        "wheels/angular_velocity": angular,
+    }
+    return arrays, ordered.counts("wheel", len(rows))
 
 
-@dataclass
-class OdomStream:
-    stamps: list[float] = field(default_factory=list)
-    values: list[tuple[float, ...]] = field(default_factory=list)
-
-    def add(self, msg: object) -> None:
-        pose, twist = msg.pose.pose, msg.twist.twist  # type: ignore[attr-defined]
-        p, q = pose.position, pose.orientation
-        self.stamps.append(header_seconds(msg))
-        self.values.append((p.x, p.y, p.z, q.x, q.y, q.z, q.w, twist.linear.x, twist.angular.z))
-
-    def finish(self) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-        rows = in_time_order(self.stamps, self.values, 9)
-        _, yaw = orientation_and_yaw(rows.values[:, 3:7])
-        arrays = {
-            "odom/stamps": rows.stamps,
-            "odom/position": rows.values[:, 0:3],
-            "odom/yaw": yaw,
-            "odom/linear_velocity": rows.values[:, 7],
-            "odom/angular_velocity": rows.values[:, 8],
-        }
-        return arrays, rows.counts("odom", len(self.stamps))
+def odom_arrays(rows: Rows) -> tuple[Arrays, Counts]:
+    """Rows of ``raw.ODOM_COLUMNS``."""
+    ordered = in_time_order(rows.stamps, rows.values, 9)
+    _, yaw = orientation_and_yaw(ordered.values[:, 3:7])
+    arrays = {
+        "odom/stamps": ordered.stamps,
+        "odom/position": ordered.values[:, 0:3],
+        "odom/yaw": yaw,
+        "odom/linear_velocity": ordered.values[:, 7],
+        "odom/angular_velocity": ordered.values[:, 8],
+    }
+    return arrays, ordered.counts("odom", len(rows))

@@ -22,7 +22,7 @@ import torch
 from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
 from ..errors import ParameterError, UsageError
-from ..h5 import SCHEMA, open_sequence
+from ..h5 import open_sequence
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .sequence_dataset import TARGETS, Root, SequenceDataset, converted_sequences
@@ -41,6 +41,8 @@ else:  # pragma: no cover - exercised where Lightning is not installed
 
 
 STAGES = ("fit", "validate", "test", "predict")
+CHECK_SAMPLES = 200
+"""The trace length a filter chain is first tried on (MarsLGPR's), before any file is open."""
 PER_STAGE = ("root", "split", "sequences", "rows")
 """SequenceDataset parameters the DataModule sets itself, for each stage."""
 OWN = ("window", "stride", "filters", "target", "manifest")
@@ -163,7 +165,8 @@ class MarsLGPRDataModule(_Base):
         self.seed = whole_number("seed", seed, 0)
         self.window, self.stride, _ = check_window(window, stride, dataset_kwargs.get("max_gap_s", 1.0))
         self.val_sequences = check_val_sequences(val_sequences)
-        resolve_filters(filters).check((self.window, SCHEMA["gpr/traces"].tail[0]))
+        # Refused at once if it cannot run at all; each dataset checks it again on its files' traces.
+        resolve_filters(filters).check((self.window, CHECK_SAMPLES))
         if target not in TARGETS:
             raise ParameterError("target", f"must be one of {', '.join(TARGETS)}, not {target!r}")
         transforms = dataset_kwargs.get("transforms")

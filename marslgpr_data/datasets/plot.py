@@ -32,7 +32,7 @@ import numpy as np
 from ..atomic import write_atomically
 from ..errors import OutputError, ParameterError, UsageError
 from ..h5 import open_sequence
-from ..platform import HUSKY, Platform
+from ..platform import Platform
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .tracks import dead_reckon, masked_spans, moving_mean, quaternion_yaw, slip_ratio
@@ -71,32 +71,36 @@ class _Contents:
     """Present streams by group: ``reference``, ``wheels``, ``odom``, ``imu``, ``aligned``."""
     platform: Platform
     """The platform the file was converted with."""
+    sample_interval_ns: float
+    """Of its GPR traces."""
     max_reference_gap_s: float
     """The longest reference gap the conversion interpolated across."""
 
 
 _STREAMS = {
-    "reference": ("reference/stamps", ["reference/position", "reference/orientation"]),
+    "reference": ("reference/stamps", ["reference/position"]),
     "wheels": ("wheels/stamps", ["wheels/distance", "wheels/linear_velocity"]),
     "odom": ("odom/stamps", ["odom/position", "odom/yaw", "odom/linear_velocity"]),
     "imu": ("imu/stamps", ["imu/yaw"]),
-    "aligned": ("gpr/stamps", ["aligned/valid", "aligned/displacement", "aligned/wheel_distance"]),
+    "aligned": ("gpr/stamps", ["aligned/valid", "aligned/displacement", "aligned/wheel_distance", "aligned/yaw"]),
 }
 
 
 def _read(path: Path) -> _Contents:
     with open_sequence(path) as f:
         sequence, attrs, made = f.sequence, f.attrs, f.provenance
-        platform = f.platform
+        platform, interval = f.platform, f.sensor.sample_interval_ns
         gpr_stamps, traces = f.read("gpr/stamps"), f.read("gpr/traces")
         streams = {}
         for group, (stamps, names) in _STREAMS.items():
             # A stream counts when its stamps and every array drawn from it are there and not empty.
             if all(f.has(n) for n in [stamps, *names]) and f.length(stamps) > 0:
                 streams[group] = _Stream(f.read(stamps), {n.split("/", 1)[1]: f.read(n) for n in names})
+        if "reference" in streams and f.has("reference/orientation"):  # a total station has none
+            streams["reference"].arrays["orientation"] = f.read("reference/orientation")
     gap = made.parameters.get("max_reference_gap_s")
     gap = float(gap) if isinstance(gap, int | float) and gap > 0 else 1.0
-    return _Contents(str(sequence), attrs, gpr_stamps, traces, streams, platform, gap)
+    return _Contents(str(sequence), attrs, gpr_stamps, traces, streams, platform, interval, gap)
 
 
 def _along_track(c: _Contents) -> tuple[np.ndarray, str, str | None]:
@@ -275,7 +279,7 @@ def plot_sequence(
     chain = resolve_filters(filters)
     fig = _figure(figsize, dpi)  # before reading: a missing matplotlib is said at once
     c = _read(Path(path))
-    dt_ns = c.platform.gpr_sample_interval_ns
+    dt_ns = c.sample_interval_ns
     max_gap = c.max_reference_gap_s
     t0 = float(c.gpr_stamps[0]) if c.gpr_stamps.size else 0.0
     aligned = c.streams.get("aligned")
@@ -332,7 +336,7 @@ def plot_sequence(
     ref = c.streams.get("reference")
     reference = None
     if ref is not None:
-        reference = (ref.stamps, ref.arrays["position"][:, :2], quaternion_yaw(ref.arrays["orientation"]))
+        reference = (ref.stamps, ref.arrays["position"][:, :2], _reference_yaw(ref, aligned, c.gpr_stamps))
         ax_track.plot(*reference[1].T, color="k", lw=2.0, label="reference (map frame)")
     wheels, imu, odom = c.streams.get("wheels"), c.streams.get("imu"), c.streams.get("odom")
     if wheels is not None:
@@ -448,11 +452,21 @@ def _numpy(value: Any) -> np.ndarray:
     return np.asarray(value)
 
 
+def _reference_yaw(ref: _Stream, aligned: _Stream | None, gpr_stamps: np.ndarray) -> np.ndarray:
+    """The reference's yaw: from its orientation, or (positions only) the file's aligned heading."""
+    if "orientation" in ref.arrays:
+        return quaternion_yaw(ref.arrays["orientation"])
+    if aligned is None or not aligned.arrays["valid"].any():
+        return np.zeros(ref.stamps.size)
+    valid = aligned.arrays["valid"]
+    return np.interp(ref.stamps, gpr_stamps[valid], aligned.arrays["yaw"][valid])
+
+
 def plot_sample(
     sample: Mapping[str, Any],
     out: str | Path | None = None,
     *,
-    sample_interval_ns: float = HUSKY.gpr_sample_interval_ns,
+    sample_interval_ns: float | None = None,
     cmap: str = "seismic",
     title: str | None = None,
     figsize: tuple[float, float] = (10.0, 4.5),
@@ -480,11 +494,11 @@ def plot_sample(
     k = bscan.shape[0]
     limit = float(np.nanmax(np.abs(bscan))) if bscan.size else 0.0
     limit = limit if np.isfinite(limit) and limit > 0 else 1.0
-    y_edges = (np.arange(bscan.shape[1] + 1) - 0.5) * sample_interval_ns
+    y_edges = (np.arange(bscan.shape[1] + 1) - 0.5) * (sample_interval_ns or 1.0)
     mesh = ax_b.pcolormesh(np.arange(k + 1) - 0.5, y_edges, bscan.T, cmap=cmap, vmin=-limit, vmax=limit, shading="flat")
     ax_b.set_ylim(y_edges[-1], y_edges[0])
     ax_b.set_xlabel("trace in the window")
-    ax_b.set_ylabel("two-way time (ns)")
+    ax_b.set_ylabel("two-way time (ns)" if sample_interval_ns else "sample")
     ax_b.set_title("B-scan (as the model sees it)")
     fig.colorbar(mesh, ax=ax_b, label="amplitude (mV; after the dataset's filters, if any)", pad=0.01, fraction=0.05)
 

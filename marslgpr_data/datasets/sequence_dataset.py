@@ -15,7 +15,7 @@ from torch.utils.data import Dataset
 
 from ..catalogue import SPLITS, load_manifest
 from ..errors import DataError, ParameterError
-from ..h5 import SCHEMA, open_sequence
+from ..h5 import open_sequence
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
 from .windows import check_window, window_starts
@@ -159,7 +159,6 @@ class SequenceDataset(Dataset):
         self.window, self.stride, max_gap_s = check_window(window, stride, max_gap_s)
         self.target = target
         self.filters = resolve_filters(filters)
-        self.filters.check((self.window, SCHEMA["gpr/traces"].tail[0]))
         self.transforms = transforms
         self.require_reference = require_reference
         self.cache_filtered = cache_filtered
@@ -172,9 +171,11 @@ class SequenceDataset(Dataset):
         index = []
         self._identities: list[Identity] = []  # travels to DataLoader workers with the rest of the state
         lengths = {}
+        samples: dict[int, Path] = {}
         for k, (name, path) in enumerate(zip(names, self.paths, strict=True)):
             with open_sequence(path) as f:
                 self._identities.append(f.identity())
+                samples.setdefault(f.length_of_row("gpr/traces"), path)
                 stamps = f.read("gpr/stamps")
                 valid = f.read("aligned/valid") if require_reference else np.ones(stamps.size, bool)
             first, stop, _ = self.rows.get(name, slice(None)).indices(stamps.size)
@@ -184,10 +185,24 @@ class SequenceDataset(Dataset):
             for start in window_starts(stamps, usable, self.window, self.stride, max_gap_s):
                 index.append((k, int(start)))
         self._check_lengths(lengths)
+        self.samples = self._trace_length(samples)
+        """Samples per trace, the same in every file (a file says its own: 200 on MarsLGPR, 201 on CMU-GPR)."""
+        self.filters.check((self.window, self.samples))
         self._index = np.array(index, dtype=np.int64).reshape(-1, 2)
         self._arrays: dict[int, _Arrays] = {}
         self._filtered: dict[int, np.ndarray] = {}
         self._window_row: dict[int, dict[int, int]] = {}
+
+    @staticmethod
+    def _trace_length(samples: dict[int, Path]) -> int:
+        if len(samples) > 1:
+            shown = ", ".join(f"{n} in {p.name}" for n, p in sorted(samples.items()))
+            raise ParameterError(
+                "root",
+                f"holds files of different trace lengths ({shown}): windows of them cannot be batched "
+                "together; make one dataset per rig",
+            )
+        return next(iter(samples), 0)
 
     def _select(
         self, known: dict[str, tuple[Path, str | None]], split: str | None, sequences: Sequence[str] | None
@@ -303,7 +318,7 @@ class SequenceDataset(Dataset):
 
         sample = self[i]
         with open_sequence(self.paths[self.sequences.index(sample["sequence"])]) as f:
-            interval = f.platform.gpr_sample_interval_ns
+            interval = f.sensor.sample_interval_ns
         options.setdefault("sample_interval_ns", interval)
         return plot_sample(sample, out, **options)
 

@@ -20,6 +20,7 @@ from typing import Any
 from ..checksums import sha256
 from ..errors import ConfigError, DataError
 from ..platform import Platform
+from ..sensors import GPRSensor
 
 FORMAT_DOCUMENT = "docs/format.md of the marslgpr-data toolkit"
 PAPER = "MarsLGPR: Mars Rover Localization with Ground Penetrating Radar (https://umfieldrobotics.github.io/marslgpr/)"
@@ -39,10 +40,15 @@ ROOT_ATTRIBUTES: dict[str, str] = {
     "source_root": "absolute directory the source paths are relative to, on the converting machine",
     "sources": "JSON list: each source file's path (relative to source_root), size, mtime_ns, sha256 or null",
     "parameters": "JSON: every conversion parameter, the platform's geometry and sensor constants included",
-    "topics": "JSON: the topic of each role and the reference pose file",
+    "topics": "JSON: the rig's description as given: the topic of each role, its sensors, the reference pose file",
+    "gpr": "JSON: the GPR description the conversion used, with what it measured from the data (listed in measured)",
+    "streams": "JSON list: the stream groups it holds (gpr, reference; imu, wheels, odom when the log had them)",
+    "heading_source": "what aligned/yaw comes from: reference (its orientation), imu (IMU yaw in the reference "
+    "frame) or track (the direction of travel)",
     "checksums": "whether each source's sha256 was recorded",
     "counts": "JSON: messages, traces and samples seen, kept and dropped",
     "warnings": "JSON list: what the conversion noticed (messages lost, stamps out of order, masked traces)",
+    "history": "JSON list: what was done to the file since (upgrades to a newer format version), one line each",
 }
 """Every root attribute the converter writes, and what it means (``docs/format.md`` has the same table)."""
 
@@ -53,7 +59,7 @@ GROUP_DESCRIPTIONS: dict[str, str] = {
     "imu": "IMU samples (orientation, gyroscope, accelerometer)",
     "wheels": "wheel encoder samples and the differential-drive values derived from them",
     "odom": "the wheel odometry the rover's controller published",
-    "reference": "the reference poses as given (RTAB-Map, map frame)",
+    "reference": "the reference poses as given (RTAB-Map or a total station, map frame)",
     "aligned": "the reference and the encoders interpolated onto every GPR stamp",
 }
 
@@ -115,8 +121,12 @@ class Provenance:
     parameters: dict[str, Any]
     topics: dict[str, Any]
     checksums: bool
+    gpr: dict[str, Any] = field(default_factory=dict)
+    streams: tuple[str, ...] = ()
+    heading_source: str = "reference"
     counts: dict[str, int] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    history: tuple[str, ...] = ()
 
     @staticmethod
     def root_of(files: Sequence[Path]) -> Path:
@@ -135,18 +145,27 @@ class Provenance:
         except ConfigError as exc:
             raise DataError(f"attribute parameters is corrupt ({exc}); convert the sequence again") from None
 
+    @property
+    def sensor(self) -> GPRSensor:
+        """The GPR description the file was converted with (trace length, sample interval, ...)."""
+        try:
+            return GPRSensor.from_dict({k: v for k, v in self.gpr.items() if k != "measured"}, "attribute gpr")
+        except ConfigError as exc:
+            raise DataError(f"{exc}; the attribute is corrupt: convert the sequence again") from None
+
     def to_attrs(self) -> dict[str, Any]:
         """The root attributes, self-describing ones included (JSON-able values)."""
-        gpr = self.parameters.get("platform", {})
+        gpr = self.gpr
+        others = [name for name in ("imu", "wheels", "odom") if name in self.streams]
         return {
             "title": f"{self.dataset} sequence {self.sequence}",
             "description": (
-                f"One sequence of the {self.dataset} dataset converted from {self.source_format} bags by "
-                f"marslgpr-data {self.toolkit_version}: GPR traces ({gpr.get('gpr_samples', '?')} samples "
-                f"every {gpr.get('gpr_sample_interval_ns', '?')} ns, cleaned and stacked), IMU, wheel encoders, "
-                "wheel odometry and reference poses, the poses interpolated onto every GPR stamp (aligned/). "
-                "Each group and dataset has a description and units attribute; stamps are seconds since "
-                "the Unix epoch."
+                f"One sequence of the {self.dataset} dataset converted from {self.source_format} logs by "
+                f"marslgpr-data {self.toolkit_version}: GPR traces ({gpr.get('samples', '?')} samples "
+                f"every {gpr.get('sample_interval_ns', '?')} ns, in mV, cleaned and stacked), "
+                f"{', '.join(others) or 'no other sensor streams'} and reference poses, the poses interpolated "
+                "onto every GPR stamp (aligned/). Each group and dataset has a description and units "
+                "attribute; stamps are seconds since the Unix epoch."
             ),
             "format_document": FORMAT_DOCUMENT,
             "paper": PAPER,
@@ -161,8 +180,12 @@ class Provenance:
             "parameters": self.parameters,
             "topics": self.topics,
             "checksums": self.checksums,
+            "gpr": self.gpr,
+            "streams": list(self.streams),
+            "heading_source": self.heading_source,
             "counts": self.counts,
             "warnings": list(self.warnings),
+            "history": list(self.history),
         }
 
     @classmethod
@@ -197,8 +220,12 @@ class Provenance:
             parameters=get("parameters", dict),
             topics=get("topics", dict),
             checksums=bool(get("checksums", (bool, int), False)),
+            gpr=get("gpr", dict),
+            streams=tuple(str(s) for s in get("streams", list)),
+            heading_source=get("heading_source", str),
             counts=counts,
             warnings=tuple(str(w) for w in warnings),
+            history=tuple(str(h) for h in get("history", list, [])),
         )
 
     def source_changes(self, deep: bool = False) -> list[tuple[Path, str]]:

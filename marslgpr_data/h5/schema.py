@@ -2,7 +2,11 @@
 
 Every dataset is declared once in ``SCHEMA`` with its dtype, trailing shape, units and meaning
 (the root attributes in ``attributes``); ``sequence_image`` refuses arrays that do not match,
-and ``docs/format.md`` documents the same table (a test keeps the two in step). Datasets are
+and ``docs/format.md`` documents the same table (a test keeps the two in step). A trailing size
+written as a name (``samples``, ``joints``) is the file's own: every dataset of the file that
+names it has the same size there. The ``imu``, ``wheels`` and ``odom`` groups are each present
+whole or absent (the log had no such stream). Files of an older format version are read
+through ``versions``, which turns what they record into the current layout. Datasets are
 chunked, gzip-compressed (the filter every HDF5 reader has) with byte shuffling, and carry
 fletcher32 checksums, so a flipped byte is caught on read.
 """
@@ -12,7 +16,7 @@ from __future__ import annotations
 import functools
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,9 +26,13 @@ import numpy as np
 
 from ..errors import DataError, ParameterError
 from ..platform import Platform
+from ..sensors import GPRSensor
 from .attributes import GROUP_DESCRIPTIONS, Provenance
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+OPTIONAL_GROUPS = ("imu", "wheels", "odom")
+"""Groups a file holds only when its log had the stream."""
 CHUNK_BYTES = 1 << 18
 """About 256 KiB a chunk: small enough to read one window's rows cheaply, big enough to compress."""
 STAMP = "seconds since the Unix epoch (sensor header stamps)"
@@ -33,8 +41,8 @@ STAMP = "seconds since the Unix epoch (sensor header stamps)"
 @dataclass(frozen=True)
 class DatasetSpec:
     dtype: str
-    tail: tuple[int, ...]
-    """Shape after the first (row) axis."""
+    tail: tuple[int | str, ...]
+    """Shape after the first (row) axis; a name (``samples``) is a size the file decides."""
     units: str
     description: str
     stamps: str | None = None
@@ -49,14 +57,14 @@ def _stamps(group: str, what: str) -> tuple[str, DatasetSpec]:
 SCHEMA: dict[str, DatasetSpec] = dict(
     [
         _stamps("gpr", "time of each stacked trace: the mean stamp of its kept members"),
-        ("gpr/traces", DatasetSpec("float32", (200,), "mV", "cleaned, stacked traces", "gpr/stamps")),
+        ("gpr/traces", DatasetSpec("float32", ("samples",), "mV", "cleaned, stacked traces", "gpr/stamps")),
         ("gpr/stack_count", DatasetSpec("uint8", (), "1", "raw traces averaged into each trace", "gpr/stamps")),
         _stamps("gpr/raw", "time of each raw trace (split traces of one message are spread back by the period)"),
         (
             "gpr/raw/traces",
             DatasetSpec(
                 "float32",
-                (200,),
+                ("samples",),
                 "mV",
                 "every raw trace as recorded (absent with --no-keep-raw)",
                 "gpr/raw/stamps",
@@ -88,9 +96,10 @@ SCHEMA: dict[str, DatasetSpec] = dict(
             "wheels/position",
             DatasetSpec(
                 "float64",
-                (4,),
-                "rad or ticks",
-                "raw encoder values: front_left, rear_left, front_right, rear_right",
+                ("joints",),
+                "rad, ticks or m",
+                "raw encoder values, one column per joint (left side first; named by the joints attribute), "
+                "or the one signed distance of a distance encoder",
                 "wheels/stamps",
             ),
         ),
@@ -111,7 +120,14 @@ SCHEMA: dict[str, DatasetSpec] = dict(
         ("reference/position", DatasetSpec("float64", (3,), "m", "base_link position, map frame", "reference/stamps")),
         (
             "reference/orientation",
-            DatasetSpec("float64", (4,), "quaternion x y z w", "base_link orientation, map frame", "reference/stamps"),
+            DatasetSpec(
+                "float64",
+                (4,),
+                "quaternion x y z w",
+                "base_link orientation, map frame (absent for a reference of positions only)",
+                "reference/stamps",
+                True,
+            ),
         ),
         (
             "aligned/valid",
@@ -129,13 +145,21 @@ SCHEMA: dict[str, DatasetSpec] = dict(
                 "float64",
                 (4,),
                 "quaternion x y z w",
-                "reference orientation at each GPR stamp (SLERP); NaN if not valid",
+                "reference orientation at each GPR stamp (SLERP); NaN if not valid; absent with reference/orientation",
                 "gpr/stamps",
+                True,
             ),
         ),
         (
             "aligned/yaw",
-            DatasetSpec("float64", (), "rad", "yaw of aligned/orientation, unwrapped; NaN if not valid", "gpr/stamps"),
+            DatasetSpec(
+                "float64",
+                (),
+                "rad",
+                "heading at each GPR stamp, map frame, unwrapped (the heading_source attribute says from what); "
+                "NaN if not valid",
+                "gpr/stamps",
+            ),
         ),
         (
             "aligned/displacement",
@@ -154,7 +178,7 @@ SCHEMA: dict[str, DatasetSpec] = dict(
                 "float64",
                 (),
                 "m",
-                "encoder along-track distance at each GPR stamp (linear); NaN outside the wheel data",
+                "encoder along-track distance at each GPR stamp (linear); NaN outside the wheel data or without it",
                 "gpr/stamps",
             ),
         ),
@@ -162,37 +186,68 @@ SCHEMA: dict[str, DatasetSpec] = dict(
 )
 
 
-def _check(name: str, array: np.ndarray) -> np.ndarray:
+def shape_of(spec: DatasetSpec, dims: Mapping[str, int]) -> tuple[int, ...]:
+    """The trailing shape of ``spec`` in a file whose named sizes are ``dims``."""
+    return tuple(dims[d] if isinstance(d, str) else d for d in spec.tail)
+
+
+def file_dims(arrays: Mapping[str, Any]) -> dict[str, int]:
+    """The named sizes of a file, from its arrays (or open datasets): trace length, joints."""
+    dims = {"samples": 0, "joints": 0}
+    for name, dim in (("gpr/traces", "samples"), ("wheels/position", "joints")):
+        if name in arrays and len(arrays[name].shape) == 2:
+            dims[dim] = int(arrays[name].shape[1])
+    return dims
+
+
+def _check(name: str, array: np.ndarray, dims: Mapping[str, int]) -> np.ndarray:
     spec = SCHEMA[name]
     array = np.asarray(array)
-    if array.ndim != 1 + len(spec.tail) or array.shape[1:] != spec.tail:
-        raise ParameterError(
-            "arrays", f"{name}: shape {array.shape} does not match (N, {', '.join(map(str, spec.tail))})"
-        )
+    tail = shape_of(spec, dims)
+    if array.ndim != 1 + len(tail) or array.shape[1:] != tail:
+        raise ParameterError("arrays", f"{name}: shape {array.shape} does not match (N, {', '.join(map(str, tail))})")
     return array.astype(spec.dtype, copy=False)
 
 
-def dataset_attributes(platform: Platform, wheel_units: str) -> dict[str, dict[str, Any]]:
+def dataset_attributes(provenance: Provenance) -> dict[str, dict[str, Any]]:
     """What a dataset says of itself beyond its units and description, in this file."""
+    sensor, platform = provenance.sensor, provenance.platform
     trace = {
-        "samples_per_trace": platform.gpr_samples,
-        "sample_interval_ns": platform.gpr_sample_interval_ns,
-        "time_window_ns": platform.gpr_samples * platform.gpr_sample_interval_ns,
-        "centre_frequency_mhz": platform.gpr_centre_frequency_mhz,
-        "trigger_rate_hz": platform.gpr_rate_hz,
+        "samples_per_trace": sensor.samples,
+        "sample_interval_ns": sensor.sample_interval_ns,
+        "time_window_ns": sensor.time_window_ns,
+        "trigger_period_s": sensor.trigger_period_s,
         "axis_1": "sample: two-way travel time = index * sample_interval_ns",
     }
-    ticks = wheel_units == "ticks"
+    if sensor.centre_frequency_mhz is not None:
+        trace["centre_frequency_mhz"] = sensor.centre_frequency_mhz
+    wheels = provenance.topics.get("roles", {}).get("wheels", {})
+    units = wheels.get("units", "radians")
+    position: dict[str, Any] = {"units": {"radians": "rad", "ticks": "ticks", "metres": "m"}.get(units, units)}
+    position["joints"] = [*wheels.get("left", []), *wheels.get("right", [])] or ["distance"]
+    position["left_joints"] = len(wheels.get("left", []))
+    if units == "ticks":
+        position["ticks_per_metre"] = platform.ticks_per_metre
+    elif units == "radians":
+        position["wheel_radius_m"] = platform.wheel_radius
     return {
         "gpr/traces": trace,
         "gpr/raw/traces": trace,
-        "wheels/position": {
-            "units": "ticks" if ticks else "rad",
-            "ticks_per_metre" if ticks else "wheel_radius_m": (
-                platform.ticks_per_metre if ticks else platform.wheel_radius
-            ),
-        },
+        "wheels/position": position,
+        "aligned/yaw": {"heading_source": provenance.heading_source},
     }
+
+
+def missing_datasets(present: Collection[str]) -> list[str]:
+    """Datasets the schema requires that ``present`` lacks: an optional group counts as absent
+    only when none of its datasets is there."""
+    groups = {name.split("/", 1)[0] for name in present}
+    absent = {g for g in OPTIONAL_GROUPS if g not in groups}
+    return [
+        name
+        for name, spec in SCHEMA.items()
+        if name not in present and not spec.optional and name.split("/", 1)[0] not in absent
+    ]
 
 
 def sequence_image(arrays: Mapping[str, np.ndarray], provenance: Provenance) -> bytes:
@@ -202,12 +257,12 @@ def sequence_image(arrays: Mapping[str, np.ndarray], provenance: Provenance) -> 
     a write that fails (a full disk, a file-size limit, EIO) is then one ``OSError`` in the
     caller, never an HDF5 library state that crashes the process when the file is closed.
     """
-    missing = [n for n, s in SCHEMA.items() if n not in arrays and not s.optional]
+    missing = missing_datasets(list(arrays))
     unknown = [n for n in arrays if n not in SCHEMA]
     if missing or unknown:
         raise ParameterError("arrays", f"do not match the schema: missing {missing}, unknown {unknown}")
-    wheel_units = provenance.topics.get("roles", {}).get("wheels", {}).get("units", "radians")
-    extra = dataset_attributes(provenance.platform, wheel_units)
+    extra = dataset_attributes(provenance)
+    dims = file_dims(arrays)
     with h5py.File(f"sequence-{id(arrays)}.h5", "w", driver="core", backing_store=False, libver="v110") as f:
         f.attrs["format_version"] = FORMAT_VERSION
         for key, value in provenance.to_attrs().items():
@@ -215,14 +270,15 @@ def sequence_image(arrays: Mapping[str, np.ndarray], provenance: Provenance) -> 
         for name, spec in SCHEMA.items():
             if name not in arrays:
                 continue
-            data = _check(name, arrays[name])
-            row_bytes = data.itemsize * int(np.prod(spec.tail))
+            data = _check(name, arrays[name], dims)
+            tail = shape_of(spec, dims)
+            row_bytes = data.itemsize * max(1, int(np.prod(tail)))
             rows = max(1, min(len(data), CHUNK_BYTES // row_bytes))
             dataset = f.create_dataset(
                 name,
                 data=data,
-                maxshape=(None, *spec.tail),
-                chunks=(rows, *spec.tail),
+                maxshape=(None, *tail),
+                chunks=(rows, *tail),
                 compression="gzip",
                 compression_opts=4,
                 shuffle=True,
@@ -231,7 +287,8 @@ def sequence_image(arrays: Mapping[str, np.ndarray], provenance: Provenance) -> 
             dataset.attrs["units"] = spec.units
             dataset.attrs["description"] = spec.description
             for key, value in extra.get(name, {}).items():
-                dataset.attrs[key] = value
+                if value is not None:
+                    dataset.attrs[key] = value
         for group, description in GROUP_DESCRIPTIONS.items():
             if group in f:
                 f[group].attrs["description"] = description
@@ -279,12 +336,19 @@ class SequenceFile:
         except DataError:
             self._file.close()
             raise
-        if version != FORMAT_VERSION:
+        if version not in READABLE_VERSIONS:
             self._file.close()
+            newer = isinstance(version, int) and version > FORMAT_VERSION
             raise DataError(
-                f"{self.path}: format version {version}, this toolkit reads version {FORMAT_VERSION}; "
-                "re-convert it with `marslgpr-data convert SRC DEST --overwrite`"
+                f"{self.path}: format version {version}, this toolkit reads versions "
+                f"{', '.join(map(str, READABLE_VERSIONS))}; "
+                + (
+                    "a newer marslgpr-data wrote it: upgrade the toolkit (pip install -U marslgpr-data)"
+                    if newer
+                    else "no marslgpr-data wrote it: convert the sequence again"
+                )
             )
+        self.format_version: int = version
 
     def __enter__(self) -> SequenceFile:
         return self
@@ -340,7 +404,17 @@ class SequenceFile:
     def provenance(self) -> Provenance:
         """How the file was made, typed (decoded once: the file is open read-only); ``DataError``
         if an attribute is not what the converter writes."""
-        return Provenance.from_attrs(self.attrs, self.path)
+        from .versions import current_attrs  # an older file's record, in today's layout
+
+        return Provenance.from_attrs(current_attrs(self.attrs, self.format_version, self.path), self.path)
+
+    @property
+    def sensor(self) -> GPRSensor:
+        """The GPR description the file was converted with: trace length, sample interval, ..."""
+        try:
+            return self.provenance.sensor
+        except DataError as exc:
+            raise DataError(f"{self.path}: {exc}") from None
 
     @property
     def platform(self) -> Platform:
@@ -364,6 +438,12 @@ class SequenceFile:
         split = self._attribute("split")
         return str(split) if split else None
 
+    @property
+    def streams(self) -> tuple[str, ...]:
+        """The stream groups the file holds: ``gpr`` and ``reference``, and ``imu``, ``wheels``,
+        ``odom`` when its log had them."""
+        return self.provenance.streams
+
     def has(self, name: str) -> bool:
         try:
             return name in self._file
@@ -374,6 +454,11 @@ class SequenceFile:
         if name not in SCHEMA:
             raise ParameterError("name", f"{name!r} is not a dataset of the sequence file format (see SCHEMA)")
         if not self.has(name):
+            group = name.split("/", 1)[0]
+            if group in OPTIONAL_GROUPS and group not in self.streams:
+                raise DataError(
+                    f"{self.path}: holds no {group} stream (the log it was converted from had none), so no {name}"
+                )
             raise DataError(f"{self.path}: dataset {name} is missing; convert the sequence again")
         try:
             return self._file[name][()]
@@ -387,6 +472,14 @@ class SequenceFile:
             return int(self._file[name].shape[0])
         except self.H5_ERRORS as exc:
             raise self._corrupt(f"dataset {name}", exc) from None
+
+    def length_of_row(self, name: str) -> int:
+        """The size of a two-dimensional dataset's second axis (a trace's samples, the joints)."""
+        try:
+            shape = self._file[name].shape
+        except self.H5_ERRORS as exc:
+            raise self._corrupt(f"dataset {name}", exc) from None
+        return int(shape[1]) if len(shape) == 2 else -1
 
     def datasets(self) -> list[str]:
         return [name for name in SCHEMA if self.has(name)]

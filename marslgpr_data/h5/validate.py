@@ -11,7 +11,7 @@ from ..atomic import write_atomically
 from ..checksums import sha256
 from ..errors import DataError
 from .attributes import Provenance
-from .schema import SCHEMA, SequenceFile
+from .schema import OPTIONAL_GROUPS, SCHEMA, SequenceFile, missing_datasets, shape_of
 
 STRICT_STAMPS = ("imu/stamps", "wheels/stamps", "odom/stamps", "reference/stamps")
 """Streams whose duplicate stamps the converter removed: strictly increasing."""
@@ -56,19 +56,29 @@ def _increasing(stamps: np.ndarray, strict: bool) -> bool:
     return bool(np.isfinite(stamps).all() and ((steps > 0).all() if strict else (steps >= 0).all()))
 
 
-def _check_datasets(f: SequenceFile) -> list[str]:
-    """Every dataset against the schema: dtype, shape, rows matching its stamps, stamps finite and increasing."""
+def _check_datasets(f: SequenceFile, made: Provenance) -> list[str]:
+    """Every dataset against the schema: dtype, shape, rows matching its stamps, stamps finite
+    and increasing; the stream groups against the file's ``streams``; the trace length against
+    its GPR description."""
     problems: list[str] = []
     lengths: dict[str, int] = {}
-    for name, spec in SCHEMA.items():
-        if not f.has(name):
-            if not spec.optional:
-                problems.append(f"{f.path}: dataset {name} missing")
-            continue
+    present = f.datasets()
+    problems += [f"{f.path}: dataset {name} missing" for name in missing_datasets(present)]
+    groups = {name.split("/", 1)[0] for name in present}
+    for group in OPTIONAL_GROUPS:
+        if (group in groups) != (group in made.streams):
+            held = "holds" if group in groups else "lacks"
+            problems.append(f"{f.path}: {held} the {group} group, but its streams attribute says {list(made.streams)}")
+    dims = {"samples": made.gpr.get("samples", -1), "joints": -1}
+    if f.has("wheels/position"):
+        dims["joints"] = f.length_of_row("wheels/position")
+    for name in present:
+        spec = SCHEMA[name]
         data = f.read(name)  # every chunk: each one's fletcher32 is verified
         lengths[name] = data.shape[0] if data.ndim else 0
-        if data.dtype != np.dtype(spec.dtype) or data.ndim != 1 + len(spec.tail) or data.shape[1:] != spec.tail:
-            problems.append(f"{f.path}: {name} is {data.dtype}{data.shape}, expected {spec.dtype}(N, {spec.tail})")
+        tail = shape_of(spec, dims)
+        if data.dtype != np.dtype(spec.dtype) or data.ndim != 1 + len(tail) or data.shape[1:] != tail:
+            problems.append(f"{f.path}: {name} is {data.dtype}{data.shape}, expected {spec.dtype}(N, {tail})")
         elif spec.stamps is None and not _increasing(data, strict=name in STRICT_STAMPS):
             problems.append(f"{f.path}: {name} is not finite and increasing")
     for name, spec in SCHEMA.items():
@@ -98,8 +108,8 @@ def validate_file(
     problems = check_sidecar(path, on_bytes) if with_sidecar else []
     try:
         with SequenceFile(path) as f:
-            problems += _check_datasets(f)
             made = f.provenance  # decodes every attribute: a corrupt one is a problem too
+            problems += _check_datasets(f, made)
     except DataError as exc:
         return [*problems, str(exc)]
     if check_sources:

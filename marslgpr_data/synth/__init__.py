@@ -1,4 +1,4 @@
-"""A synthetic Mars-analog world that writes real ROS bags and knows the truth.
+"""A synthetic Mars-analog world that writes real ROS bags (and CMU-GPR CSV files) and knows the truth.
 
 ``synthesize(out_dir, ...)`` is the entry point; ``simulate`` gives one sequence in memory.
 See ``docs/synthetic.md`` for the physics and the file layout.
@@ -6,6 +6,7 @@ See ``docs/synthetic.md`` for the physics and the file layout.
 
 from .driver import DriverQuirks
 from .generate import plan_sequences, synthesize
+from .output import CsvFormat, OutputFormat, parse_formats
 from .radar import Radar, RadarSettings
 from .rover import DriveProfile
 from .sensors import SensorSettings
@@ -15,8 +16,10 @@ from .subsurface import Subsurface
 
 __all__ = [
     "SITES",
+    "CsvFormat",
     "DriveProfile",
     "DriverQuirks",
+    "OutputFormat",
     "Radar",
     "RadarSettings",
     "SensorSettings",
@@ -25,6 +28,7 @@ __all__ = [
     "SynthConfig",
     "SyntheticSequence",
     "get_site",
+    "parse_formats",
     "plan_sequences",
     "simulate",
     "synthesize",

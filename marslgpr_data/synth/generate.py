@@ -7,6 +7,8 @@ Layout of ``OUT_DIR``::
         ros1/01-12-17-01-44.bag        ROS1 bag
         ros2-mcap/01-12-17-01-44/      ROS2 bag directory (metadata.yaml + .mcap)
         ros2-sqlite/01-12-17-01-44/    ROS2 bag directory (metadata.yaml + .db3)
+        cmu-gpr/{gpr_meas,imu_meas,we_odom_meas,ts_meas}.csv   the CMU-GPR layout (``cmu.py``)
+        01-12-17-01-44-cmu-gpr.zip     the same four files, zipped as CMU-GPR ships a sequence
         01-12-17-01-44_poses.txt       RTAB-Map-like reference poses (TUM)
         01-12-17-01-44_truth.npz       the truth (numpy .npz)
 
@@ -29,7 +31,8 @@ from ..bags import BagFormat
 from ..catalogue import MANIFEST_NAME, FileEntry, Manifest, SequenceEntry, write_manifest
 from ..errors import OutputError, ParameterError, UsageError
 from ..topics import TopicMap, load_topics
-from .output import write_bags, write_reference, write_truth
+from .cmu import cmu_gpr_rows, write_cmu_gpr
+from .output import CsvFormat, OutputFormat, bag_formats, parse_formats, write_bags, write_reference, write_truth
 from .sequence import SynthConfig, simulate
 from .sites import SITES, get_site
 
@@ -73,13 +76,21 @@ def plan_sequences(
     return plans
 
 
-def estimate_bytes(count: int, config: SynthConfig, formats: Sequence[BagFormat]) -> int:
+CMU_GPR_BYTES_PER_S = 2 * (5 * 1420 + 201 * 270 + 50 * 45 + 5 * 60)
+"""The CMU-GPR CSV files of a second (GPR, IMU, wheels, total station), twice: the folder and
+its zip (counted as if it did not compress). No camera images: the layout has none from synth."""
+
+
+def estimate_bytes(count: int, config: SynthConfig, formats: Sequence[OutputFormat]) -> int:
     """A generous estimate of what the run will write, to refuse a run that cannot fit."""
     per_second = 200 * 4 * 5 + 400 * 200 + 700 * 50 + 800 * 50  # GPR, IMU, joints, odom
     if config.cameras:
         width, height = config.camera_size
         per_second += 2 * width * height * 4 * config.sensors.camera_rate_hz
-    return int(count * len(formats) * per_second * config.duration_s * 1.1) + 10_000_000
+    per_second *= len(bag_formats(formats))
+    if CsvFormat.CMU_GPR in formats:
+        per_second += CMU_GPR_BYTES_PER_S
+    return int(count * per_second * config.duration_s * 1.1) + 10_000_000
 
 
 def _check_output_dir(out_dir: Path) -> None:
@@ -94,7 +105,7 @@ def synthesize(
     *,
     sequences: int = 2,
     sites: Sequence[str] = tuple(SITES),
-    formats: Sequence[BagFormat | str] = (BagFormat.ROS1,),
+    formats: str | Sequence[OutputFormat | str] = (BagFormat.ROS1,),
     config: SynthConfig | None = None,
     seed: int = 0,
     test_sequences: int | None = None,
@@ -103,8 +114,13 @@ def synthesize(
 ) -> Manifest:
     """Simulate ``sequences`` sequences and write them under ``out_dir``; return the manifest.
 
-    ``on_sequence(plan, total_messages)`` is called before each sequence is written and may
-    return a callback that receives the number of messages written as they are written.
+    ``formats`` are bag formats (``BagFormat``), CSV layouts (``CsvFormat``: ``cmu-gpr``) or their
+    names, each name possibly a comma-separated list; ``all`` is the three bag formats. Every
+    format is written from the same simulation.
+
+    ``on_sequence(plan, total)`` is called before each sequence is written and may return a
+    callback that receives the number of messages (and CSV rows) written as they are written;
+    ``total`` counts both.
     """
     config = config or SynthConfig()
     out_dir = Path(out_dir)
@@ -144,10 +160,10 @@ def _check_request(
     out_dir: Path,
     sequences: int,
     sites: Sequence[str],
-    formats: Sequence[BagFormat | str],
+    formats: str | Sequence[OutputFormat | str],
     config: SynthConfig,
     test_sequences: int | None,
-) -> list[BagFormat]:
+) -> list[OutputFormat]:
     """Refuse bad input, and a run that cannot fit, before anything is written."""
     if sequences < 1:
         raise ParameterError("sequences", f"must be at least 1, not {sequences}")
@@ -159,12 +175,7 @@ def _check_request(
         raise ParameterError("sites", f"must name at least one site; choose from {', '.join(SITES)}")
     for name in sites:
         get_site(name)
-    try:
-        fmts = list(dict.fromkeys(BagFormat(f) for f in formats))
-    except ValueError:
-        raise ParameterError(
-            "formats", f"holds an unknown format: {list(formats)}; choose from {', '.join(BagFormat)}"
-        ) from None
+    fmts = parse_formats(formats)
     _check_output_dir(out_dir)
     needed = estimate_bytes(sequences, config, fmts)
     probe = out_dir if out_dir.exists() else next(p for p in out_dir.absolute().parents if p.exists())
@@ -181,7 +192,7 @@ def _write_sequence(
     plan: SequencePlan,
     staging: Path,
     out_dir: Path,
-    fmts: list[BagFormat],
+    fmts: list[OutputFormat],
     config: SynthConfig,
     seed: int,
     topics: TopicMap,
@@ -191,8 +202,14 @@ def _write_sequence(
     site = get_site(plan.site)
     start_ns = int(plan.start.timestamp()) * 1_000_000_000
     seq = simulate(plan.name, site, start_ns, config, np.random.SeedSequence([seed, plan.index]))
-    progress = on_sequence(plan, sum(seq.message_counts().values())) if on_sequence else None
-    write_bags(seq, staging, fmts, topics, progress)
+    bags, cmu = bag_formats(fmts), CsvFormat.CMU_GPR in fmts
+    total = (sum(seq.message_counts().values()) if bags else 0) + (sum(cmu_gpr_rows(seq).values()) if cmu else 0)
+    progress = on_sequence(plan, total) if on_sequence else None
+    staging.mkdir(parents=True, exist_ok=True)
+    if bags:
+        write_bags(seq, staging, bags, topics, progress)
+    if cmu:
+        write_cmu_gpr(seq, staging, progress)
     write_reference(seq, staging / topics.reference_path(plan.name))
     write_truth(seq, staging / f"{plan.name}_truth.npz")
     final = out_dir / plan.name
@@ -204,8 +221,10 @@ def _write_sequence(
         "seed": [seed, plan.index],
         "start_time": plan.start.isoformat(),
         "formats": [f.value for f in fmts],
-        "cameras": config.cameras,
+        "cameras": config.cameras and bool(bags),  # the CMU-GPR layout gets no images
         "slip_mean": float(seq.slip.mean()),
         "message_counts": seq.message_counts(),
     }
+    if cmu:
+        synthetic["cmu_gpr_rows"] = cmu_gpr_rows(seq)
     return SequenceEntry(plan.name, plan.split, files, {"synthetic": synthetic})

@@ -1,20 +1,71 @@
-"""Write a simulated sequence to disk: its bags, its reference pose file and its truth."""
+"""Write a simulated sequence to disk: its bags, its reference pose file and its truth.
+
+What synth can write is an ``OutputFormat``: one of the ROS bag formats (``BagFormat``, the
+formats the converter's bag reader reads) or a CSV layout of another dataset (``CsvFormat``:
+CMU-GPR's, written by ``cmu.py``).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import ExitStack
+from enum import StrEnum
 from pathlib import Path
+from typing import TypeAlias
 
 import numpy as np
 
 from ..bags import BagFormat, BagWriter, serialize
+from ..errors import ParameterError
 from ..topics import TopicMap
 from .messages import MessageBuilder
 from .sequence import Record, SyntheticSequence
 
 ProgressCallback = Callable[[int], None]
-"""Called with the number of messages written since the last call."""
+"""Called with the number of messages (or CSV rows) written since the last call."""
+
+
+class CsvFormat(StrEnum):
+    """A dataset's CSV layout synth writes beside (or instead of) the bags."""
+
+    CMU_GPR = "cmu-gpr"
+
+
+OutputFormat: TypeAlias = BagFormat | CsvFormat
+"""What synth can write: a ROS bag format, or a CSV layout."""
+ALL_BAG_FORMATS = "all"
+"""The name that stands for the three ROS bag formats (not the CSV layouts)."""
+OUTPUT_FORMAT_NAMES: tuple[str, ...] = (*BagFormat, *CsvFormat, ALL_BAG_FORMATS)
+
+
+def parse_formats(formats: str | Iterable[str]) -> list[OutputFormat]:
+    """Output formats from names: each may be a comma-separated list (``"ros1,cmu-gpr"``), and
+    ``all`` is the three bag formats. Repeats are dropped, the first order kept; an unknown or
+    empty name is a ``ParameterError`` of ``formats``."""
+    names = [formats] if isinstance(formats, str) else list(formats)
+    choices = (
+        f"choose from {', '.join(OUTPUT_FORMAT_NAMES)} "
+        "(several comma-separated, like ros1,cmu-gpr; all is the three bag formats)"
+    )
+    parsed: list[OutputFormat] = []
+    for name in (part.strip() for value in names for part in str(value).split(",")):
+        if name == ALL_BAG_FORMATS:
+            parsed.extend(BagFormat)
+        elif name in {f.value for f in BagFormat}:
+            parsed.append(BagFormat(name))
+        elif name in {f.value for f in CsvFormat}:
+            parsed.append(CsvFormat(name))
+        elif not name:
+            raise ParameterError("formats", f"holds an empty name (a stray comma?) in {names!r}; {choices}")
+        else:
+            raise ParameterError("formats", f"holds {name!r}, not a format: {choices}")
+    if not parsed:
+        raise ParameterError("formats", f"must name at least one format: {', '.join(OUTPUT_FORMAT_NAMES)}")
+    return list(dict.fromkeys(parsed))
+
+
+def bag_formats(formats: Iterable[OutputFormat]) -> list[BagFormat]:
+    return [f for f in formats if isinstance(f, BagFormat)]
 
 
 def _build(builder: MessageBuilder, record: Record) -> object:

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..platform import HUSKY, Platform
+from ..errors import ParameterError
+from ..sensors import GPRSensor
 from .processes import ou_process
 from .subsurface import C_M_PER_NS, Subsurface, reflection_coefficient
 
@@ -59,14 +60,16 @@ class Radar:
         self,
         subsurface: Subsurface,
         noise_mv: float,
+        sensor: GPRSensor,
         settings: RadarSettings = RadarSettings(),
-        platform: Platform = HUSKY,
     ) -> None:
         self.subsurface = subsurface
         self.noise_mv = noise_mv
         self.settings = settings
-        self.frequency_ghz = platform.gpr_centre_frequency_mhz / 1000.0
-        self.time_ns = np.arange(platform.gpr_samples) * platform.gpr_sample_interval_ns
+        if sensor.samples is None or sensor.centre_frequency_mhz is None:
+            raise ParameterError("sensor", "needs samples and centre_frequency_mhz to simulate a radar")
+        self.frequency_ghz = sensor.centre_frequency_mhz / 1000.0
+        self.time_ns = np.arange(sensor.samples) * sensor.sample_interval_ns
         self._surface_ns = settings.time_zero_ns + 2.0 * settings.antenna_height_m / C_M_PER_NS
         self._ground_r = float(reflection_coefficient(1.0, subsurface.permittivities[0]))
         self._into_ground = 1.0 - self._ground_r**2

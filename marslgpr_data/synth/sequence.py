@@ -9,8 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..platform import HUSKY, Platform
-from ..topics import TopicMap
+from ..sensors import GPRSensor
+from ..topics import TopicMap, load_topics
 from .camera import Camera
 from .driver import DriverQuirks, GPRMessages, add_glitches, package
 from .radar import Radar, RadarSettings
@@ -35,6 +37,8 @@ class SynthConfig:
     radar: RadarSettings = field(default_factory=RadarSettings)
     drive: DriveProfile = field(default_factory=DriveProfile)
     platform: Platform = HUSKY
+    gpr: GPRSensor = field(default_factory=lambda: load_topics().gpr)
+    """The radar simulated: the MarsLGPR NOGGIN as the shipped topics file describes it."""
 
 
 @dataclass(frozen=True)
@@ -125,10 +129,16 @@ class SyntheticSequence:
             yield Record(log, "imu", seq, int(stamps[k]), (FRAMES["imu"], q[k], w[k], a[k]))
 
     def _joint_records(self, topics: TopicMap, rng: np.random.Generator) -> Iterator[Record]:
-        joints = topics.wheel_joints()
-        names = list(joints.values())
+        sensor = topics.wheels
+        if sensor is None or sensor.units != "radians" or (len(sensor.left), len(sensor.right)) != (2, 2):
+            raise ParameterError(
+                "topics", f"{topics.source}: synth simulates a Husky: [roles.wheels] needs two joints a side in radians"
+            )
+        names = list(sensor.joints)
         traj = self.trajectory
-        positions = np.stack([np.interp(self.joint_times, traj.t, self.wheels[w]) for w in joints])
+        # The simulated wheels, left side first as the description lists them.
+        wheels = ("front_left", "rear_left", "front_right", "rear_right")
+        positions = np.stack([np.interp(self.joint_times, traj.t, self.wheels[w]) for w in wheels])
         velocities = np.gradient(positions, self.joint_times, axis=1) if self.joint_times.size > 1 else positions * 0
         stamps = self.ns(self.joint_times)
         logs = stamps + self._delays(stamps.size, rng)
@@ -219,7 +229,8 @@ def simulate(
     wheels = wheel_angles(traj, slip_ratio, slip_rng, p)
 
     rng = np.random.default_rng(gpr_seed)
-    period = 1.0 / p.gpr_rate_hz
+    assert config.gpr.trigger_period_s is not None, "a simulated radar has a trigger period"
+    period = config.gpr.trigger_period_s
     acquired = np.arange(rng.uniform(0.3, 0.3 + period), traj.t[-1] - 0.1, period)
     acquired = acquired + rng.normal(0.0, 0.001, acquired.size)
     antenna = antenna_positions(traj.at(acquired), p)
@@ -228,7 +239,7 @@ def simulate(
     margin = config.radar.max_offset_m + 0.5
     bounds = (*(points.min(axis=0) - margin), *(points.max(axis=0) + margin))
     ground = Subsurface.generate(site, bounds, np.random.default_rng(ground_seed))
-    radar = Radar(ground, site.noise_mv, config.radar, p)
+    radar = Radar(ground, site.noise_mv, config.gpr, config.radar)
     traces = radar.acquire(antenna, acquired, rng)
     glitch = add_glitches(traces, config.quirks.glitch_rate, rng)
     gpr = package(traces, glitch, acquired, config.quirks, rng)

@@ -1,0 +1,58 @@
+"""Write one sequence file safely: the one path by which the converter and ``upgrade`` put a file in place."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import fsync_directory, partial_path, write_file
+from ..errors import OutputError
+from .attributes import Provenance
+from .schema import sequence_image
+from .validate import sidecar, validate_file, write_checksum
+
+DESTINATION_LOCK = ".marslgpr-convert.lock"
+"""The lock a directory of sequence files is held by while anything writes them (convert, upgrade)."""
+
+
+def write_sequence_file(name: str, output: Path, arrays: Mapping[str, np.ndarray], made: Provenance) -> None:
+    """Write, read back and check, rename into place, give the ``.sha256``; or leave nothing.
+
+    The old ``.sha256`` goes first and the new one comes last: wherever a kill lands, a file
+    and a ``.sha256`` beside it always belong together, and a file without one reads as an
+    unfinished conversion (``validate`` says so, ``convert`` does it again).
+    """
+    tmp = partial_path(output)
+    renamed = False
+    try:
+        image = sequence_image(arrays, made)
+        digest = hashlib.sha256(image).hexdigest()
+        output.parent.mkdir(parents=True, exist_ok=True)
+        write_file(tmp, image)
+        del image
+        problems = validate_file(tmp, check_sources=False, with_sidecar=False)
+        if problems:
+            raise OutputError(
+                f"{name}: the written file {output} failed its own check ({problems[0]}); nothing was kept. "
+                "If the destination disk is sound, please report this with the source log"
+            )
+        sidecar(output).unlink(missing_ok=True)
+        os.replace(tmp, output)
+        renamed = True
+        write_checksum(output, digest)
+        fsync_directory(output.parent)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if renamed:  # no .sha256 could be written: the new file is not kept either
+            output.unlink(missing_ok=True)
+        raise OutputError(
+            f"{name}: cannot write {output} ({exc.strerror or exc}); "
+            "free space on the destination (or fix its permissions) and run again"
+        ) from exc
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
