@@ -11,8 +11,30 @@ import time
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Self
+from typing import Any, Self
 from urllib.parse import parse_qsl, unquote, urlsplit
+
+
+def send_body(h: Any, body: bytes, entry: Any, limit: int | None, delay_s: float = 0.0) -> None:
+    """Send ``body`` in 64 KiB pieces, counting them in ``entry.sent``; after ``limit`` bytes the
+    connection is cut (an interrupted transfer). A client that hangs up is not an error."""
+    try:
+        for i in range(0, len(body), 65536):
+            piece = body[i : i + 65536]
+            if limit is not None and entry.sent + len(piece) > limit:
+                piece = piece[: limit - entry.sent]
+                entry.sent += len(piece)
+                h.wfile.write(piece)
+                h.wfile.flush()
+                h.close_connection = True
+                h.connection.shutdown(2)
+                return
+            entry.sent += len(piece)
+            h.wfile.write(piece)
+            if delay_s:
+                time.sleep(delay_s)
+    except (BrokenPipeError, ConnectionResetError, OSError):
+        pass
 
 
 @dataclass
@@ -131,23 +153,7 @@ class FileServer(LocalServer):
         stall = f.stall_for.get(rel, f.stall_s)
         if stall:
             time.sleep(stall)
-        try:
-            for i in range(0, len(body), 65536):
-                piece = body[i : i + 65536]
-                if limit is not None and entry.sent + len(piece) > limit:
-                    piece = piece[: limit - entry.sent]
-                    entry.sent += len(piece)
-                    h.wfile.write(piece)
-                    h.wfile.flush()
-                    h.close_connection = True
-                    h.connection.shutdown(2)
-                    break
-                entry.sent += len(piece)
-                h.wfile.write(piece)
-                if f.chunk_delay_s:
-                    time.sleep(f.chunk_delay_s)
-        except (BrokenPipeError, ConnectionResetError, OSError):
-            pass
+        send_body(h, body, entry, limit, f.chunk_delay_s)
 
     def _reply(self, h: BaseHTTPRequestHandler, rel: str, status: int, body: bytes) -> None:
         self.log.append(Request(rel, status, h.headers.get("Range"), len(body)))
@@ -320,18 +326,4 @@ class DriveServer(LocalServer):
         self.log.append(entry)
         h.end_headers()
         limit = self.drop_after.pop(file_id, None)
-        try:
-            for i in range(0, len(body), 65536):
-                piece = body[i : i + 65536]
-                if limit is not None and entry.sent + len(piece) > limit:
-                    piece = piece[: limit - entry.sent]
-                    entry.sent += len(piece)
-                    h.wfile.write(piece)
-                    h.wfile.flush()
-                    h.close_connection = True
-                    h.connection.shutdown(2)
-                    return
-                entry.sent += len(piece)
-                h.wfile.write(piece)
-        except (BrokenPipeError, ConnectionResetError, OSError):
-            pass
+        send_body(h, body, entry, limit)
