@@ -11,6 +11,7 @@ from the data and measures the trigger period from the stamps, and records what 
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
@@ -72,8 +73,8 @@ class Table:
 
     def positive(self, key: str, kind: str, default: Any = None) -> Any:
         value = self.take(key, kind, default)
-        if value is not None and not value > 0:
-            raise self.fail(f"{key} must be positive, not {value!r}")
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise self.fail(f"{key} must be a positive, finite number, not {value!r}")
         return value
 
     def choice(self, key: str, choices: tuple[str, ...], default: str) -> str:
@@ -96,11 +97,13 @@ def parse_scale(value: Any, table: Table) -> float:
             numerator, denominator = float(match.group(1)), float(match.group(2))
         except ValueError:
             raise table.fail(f'scale must be a number or a ratio like "50 / 32767", not {value!r}') from None
-        scale = numerator / denominator if denominator else 0.0
+        if denominator == 0:
+            raise table.fail(f"scale {value!r} divides by zero")
+        scale = numerator / denominator
     else:
         raise table.fail(f'scale must be a number or a ratio like "50 / 32767", not {value!r}')
-    if not scale > 0:
-        raise table.fail(f"scale must be positive, not {value!r}")
+    if not (scale > 0 and math.isfinite(scale)):
+        raise table.fail(f"scale must be a positive, finite number, not {value!r}")
     return scale
 
 
@@ -121,8 +124,10 @@ class GPRSensor:
     scale: float = 1.0
     """mV per unit of the samples (1 for mV; ``50 / 32767`` for int16 counts of a +-50 mV range)."""
     bound_mv: float = 50.0
-    """A trace with a sample beyond +-this is dropped (the paper's +-50 mV). For counts a sample
-    at the bound itself is dropped too: a clipped sample cannot be told from one beyond it."""
+    """A trace with a sample beyond +-this is dropped (the paper's +-50 mV)."""
+    full_scale: int | None = None
+    """Counts at which the ADC clips (32767 for int16): a sample there is dropped too, since a
+    clipped sample cannot be told from one beyond the bound. None: the data never clips."""
     stack: int = 1
     """Consecutive repeats averaged into one trace (1: no stacking)."""
     interleaved: bool = False
@@ -142,12 +147,20 @@ class GPRSensor:
             units=table.choice("units", GPR_UNITS, "mV"),
             scale=parse_scale(table.raw("scale", 1.0), table),
             bound_mv=table.positive("bound_mv", "float", 50.0),
+            full_scale=table.positive("full_scale", "int"),
             stack=table.positive("stack", "int", 1),
             interleaved=table.take("interleaved", "bool", False),
             centre_frequency_mhz=table.positive("centre_frequency_mhz", "float"),
         )
-        if sensor.interleaved and sensor.samples is None:
-            raise table.fail("interleaved traces need samples: the trace length cannot be told from the data")
+        if sensor.interleaved and (sensor.samples is None or sensor.trigger_period_s is None):
+            raise table.fail(
+                "interleaved traces need samples and trigger_period_s: neither can be told from the data "
+                "when a message may carry several traces"
+            )
+        if sensor.units == "counts" and not table.has("scale"):
+            raise table.fail('counts need a scale to mV (mV per count: a number or a ratio like "50 / 32767")')
+        if sensor.full_scale is not None and sensor.units != "counts":
+            raise table.fail('full_scale is a number of counts: give it with units = "counts"')
         if sensor.stack > 255:
             raise table.fail(f"stack must be at most 255, not {sensor.stack}")
         return sensor
@@ -162,6 +175,11 @@ class GPRSensor:
         sensor = cls.from_table(table)
         table.done()
         return sensor
+
+    def overriding(self, bound_mv: float | None, stack: int | None) -> tuple[float | None, int | None]:
+        """The overrides that change something: one equal to the description's value is None, so
+        a conversion asked for the description's own stack records (and compares) as one not asked."""
+        return (None if bound_mv == self.bound_mv else bound_mv, None if stack == self.stack else stack)
 
     def with_overrides(self, bound_mv: float | None, stack: int | None) -> GPRSensor:
         """The description with a user's command-line choices in place of its own."""

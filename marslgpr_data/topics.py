@@ -32,6 +32,8 @@ STREAM_ROLES = ("gpr", "imu", "wheels", "odom")
 NOGGIN_V1 = {"samples": 200, "sample_interval_ns": 0.1, "trigger_period_s": 0.2, "stack": 3, "bound_mv": 50.0}
 """What a version-1 description implied: the NOGGIN 500 as the MarsLGPR rig records it."""
 HUSKY_V1_JOINTS = ("front_left", "rear_left", "front_right", "rear_right")
+V1_KEYS = {"": ("topic", "msgtype", "optional"), "wheels": ("topic", "msgtype", "optional", "joints", "units")}
+"""The keys of a version-1 role that 0.1.0 read; it ignored any other."""
 """The wheel keys of a version-1 ``joints`` table, left side first."""
 
 
@@ -150,12 +152,27 @@ def parse_topics(raw: Mapping[str, Any], source: Path, platform: Mapping[str, An
     topic = reference.take("topic", "str")
     file = reference.take("file", "str", None if log_format == "cmu-gpr" else "{sequence}_poses.txt")
     reference.done()
-    if log_format == "cmu-gpr" and (topic or file):
-        raise reference.fail("a CMU-GPR log's reference is its total-station file: remove the [reference] table")
+    if log_format == "cmu-gpr":
+        _check_cmu_gpr(top, roles, gpr, wheels, topic or file)
     if file is not None and "{sequence}" not in file:
         raise reference.fail(f"file must look like '...{{sequence}}...', not {file!r}")
     assert gpr is not None
     return TopicMap(name, roles, gpr, wheels, file, source, topic, log_format)
+
+
+def _check_cmu_gpr(
+    top: Table, roles: Mapping[str, TopicRole], gpr: GPRSensor | None, wheels: WheelSensor | None, reference: Any
+) -> None:
+    """What a CMU-GPR log can hold: its files fix the streams and their layout."""
+    if reference:
+        raise top.fail("a CMU-GPR log's reference is its total-station file: remove the [reference] table")
+    extra = [r for r in roles if r not in ("gpr", "imu", "wheels")]
+    if extra:
+        raise top.fail(f"a CMU-GPR log has no {', '.join(extra)} stream: remove [roles.{extra[0]}]")
+    if gpr is not None and gpr.interleaved:
+        raise top.fail("[roles.gpr]: a CMU-GPR log holds one trace a row: interleaved must be false")
+    if wheels is not None and wheels.units != "metres":
+        raise top.fail('[roles.wheels]: a CMU-GPR log\'s wheel file is one signed distance: units must be "metres"')
 
 
 def _role(name: str, table: Table, log_format: str) -> TopicRole:
@@ -179,8 +196,11 @@ def upgrade_v1(raw: Mapping[str, Any], platform: Mapping[str, Any] | None = None
     platform = platform or {}
     roles: dict[str, Any] = {}
     for name, spec in dict(raw.get("roles") or {}).items():
+        if name not in ROLES:
+            continue  # 0.1.0 accepted any role and ignored the ones it did not know
         spec = dict(spec) if isinstance(spec, Mapping) else spec
         if isinstance(spec, dict):
+            spec = {k: v for k, v in spec.items() if k in V1_KEYS.get(name, V1_KEYS[""])}
             if not spec.get("optional", False):
                 spec.pop("optional", None)
             if name == "wheels" and isinstance(spec.get("joints"), Mapping):

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -91,8 +92,28 @@ def test_the_command_says_what_it_did_and_exits_1_on_a_refusal(old: Path, capsys
     assert main(["upgrade", str(old.parent)]) == 0
     said = capsys.readouterr()
     assert "upgraded from format version 1" in said.out and "1 file: 1 upgraded" in said.out
-    shutil.copy(FIXTURE / f"{NAME}.h5", old.parent / "copy.h5")  # no .sha256 beside it: an unfinished conversion
+    shutil.copy(FIXTURE / f"{NAME}.h5", old.parent / "copy.h5")
+    sidecar(old.parent / "copy.h5").write_text("0" * 64 + "  copy.h5\n")  # a .sha256 that does not match
     assert main(["upgrade", str(old.parent)]) == 1
     said = capsys.readouterr()
     assert "copy.h5: not upgraded" in said.err and "1 already current, 1 refused" in said.out
     assert main(["upgrade", str(old.parent / "nope")]) == 2
+
+
+def test_roles_and_keys_version_1_ignored_are_ignored_still(old: Path) -> None:
+    """0.1.0 accepted any role and any key on one, and recorded them: such a file still reads."""
+    with h5py.File(old, "r+") as f:
+        topics = json.loads(f.attrs["topics"])
+        topics["roles"]["gps"] = {"topic": "/fix", "msgtype": "sensor_msgs/msg/NavSatFix", "optional": False}
+        topics["roles"]["gpr"]["frame_id"] = "gpr_link"
+        f.attrs["topics"] = json.dumps(topics)
+    with open_sequence(old) as f:
+        assert "gps" not in f.provenance.topics["roles"] and f.sensor.samples == 200
+
+
+def test_a_file_whose_upgrade_was_killed_before_its_sha256_upgrades(old: Path) -> None:
+    """The writer removes the old .sha256 before the rename: a kill there leaves a whole file without one."""
+    sidecar(old).unlink()
+    (result,) = upgrade([old])
+    assert result.status is UpgradeStatus.UPGRADED and "had no" in result.reason
+    assert validate_file(old, check_sources=False) == []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -27,7 +29,9 @@ from marslgpr_data.topics import load_topics
 NOGGIN = load_topics().gpr
 """The MarsLGPR GPR as the shipped description has it: 200 samples, 0.2 s, interleaving, mV."""
 GAP = 1.5
-COUNTS = GPRSensor(sample_interval_ns=0.2, samples=201, trigger_period_s=0.05, units="counts", scale=50 / 32767)
+COUNTS = GPRSensor(
+    sample_interval_ns=0.2, samples=201, trigger_period_s=0.05, units="counts", scale=50 / 32767, full_scale=32767
+)
 
 
 @settings(max_examples=100, deadline=None)
@@ -80,6 +84,12 @@ def test_counts_are_scaled_to_mv_and_a_clipped_sample_is_out_of_range() -> None:
     counts[1, 7] = 32767  # at the rail: clipped, so beyond +-50 mV as far as anyone can tell
     counts[2, 9] = -32767
     assert list(reasons(counts.astype(np.float32), COUNTS)) == [KEPT, OUT_OF_RANGE, OUT_OF_RANGE]
+    # The bound is in mV whatever the units; the rail is dropped whatever the bound.
+    half = replace(COUNTS, bound_mv=25.0)
+    inside = np.zeros((3, 201), np.float32)
+    inside[0, 0], inside[1, 0], inside[2, 0] = 16383, 16384, -32767  # 24.9992 mV, 25.0008 mV, the rail
+    assert list(reasons(inside, half)) == [KEPT, OUT_OF_RANGE, OUT_OF_RANGE]
+    assert list(reasons(inside, replace(COUNTS, bound_mv=100.0))) == [KEPT, KEPT, OUT_OF_RANGE]
     out = clean_gpr(np.array([0.0, 0.05, 0.1]), list(counts), COUNTS, GAP)
     assert out.raw_traces.dtype == np.float32 and out.raw_traces[0, 5] == pytest.approx(32766 * 50 / 32767)
     assert out.traces.shape == (1, 201)

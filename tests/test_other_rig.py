@@ -40,6 +40,7 @@ trigger_period_s = {1 / RATE_HZ}
 units = "counts"
 scale = "50 / 32767"
 bound_mv = 50.0
+full_scale = 32767
 stack = 1
 interleaved = false
 
@@ -150,10 +151,21 @@ def test_it_loads_into_windows_of_its_own_trace_length(
         ),
         (('field = "data"', 'field = "trace"'), "a GPR message has no field 'trace' (it has data)"),
         (("samples = 201", "samples = 200"), "of 201 values, where the description says samples = 200"),
-        (('units = "counts"\nscale = "50 / 32767"', 'units = "mV"'), "beyond +-50 mV"),
+        (
+            ('units = "counts"\nscale = "50 / 32767"\nbound_mv = 50.0\nfull_scale = 32767', 'units = "mV"'),
+            "beyond +-50 mV",
+        ),
         (('right = ["right_wheel"]', 'right = ["right_whel"]'), "wheel joints ['right_whel'] not in a joint_states"),
         (('topic = "/radar/scan"', 'topic = "/gpr/traces"'), "no topic /gpr/traces for role 'gpr'; the bag has"),
         (('topic = "/ground_truth"', 'topic = "/gt"'), "no reference pose topic /gt"),
+        (
+            (
+                'topic = "/wheels"\nmsgtype = "sensor_msgs/msg/JointState"',
+                'topic = "/imu"\nmsgtype = "sensor_msgs/msg/Imu"',
+            ),
+            "a wheels message (sensor_msgs/msg/Imu) cannot be read as wheels data",
+        ),
+        (('field = "data"', 'field = "header"'), "field 'header' of a GPR message is not an array of numbers"),
     ],
 )
 def test_each_misconfiguration_fails_in_one_line(

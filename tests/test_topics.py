@@ -75,6 +75,12 @@ msgtype = "other_gpr/msg/Scan"
 sample_interval_ns = 0.1
 """
 
+CMU = """format_version = 2
+log_format = "cmu-gpr"
+[roles.gpr]
+sample_interval_ns = 0.2
+"""
+
 
 @pytest.mark.parametrize(
     ("text", "message"),
@@ -86,12 +92,16 @@ sample_interval_ns = 0.1
         (GPR.replace("[roles.gpr]", "[roles.radar]"), "unknown role 'radar'"),
         (GPR + "samples = 201\nrate_hz = 20\n", "[roles.gpr]: unknown key(s) rate_hz"),
         (GPR + "samples = 200.5\n", "[roles.gpr]: samples must be a whole number, not 200.5"),
-        (GPR + "samples = -3\n", "[roles.gpr]: samples must be positive, not -3"),
+        (GPR + "samples = -3\n", "[roles.gpr]: samples must be a positive, finite number, not -3"),
+        (GPR + "trigger_period_s = inf\n", "trigger_period_s must be a positive, finite number, not inf"),
         (GPR + "scale = 'fifty'\n", 'scale must be a number or a ratio like "50 / 32767"'),
-        (GPR + "scale = '50 / 0'\n", "scale must be positive, not '50 / 0'"),
+        (GPR + "scale = '50 / 0'\n", "scale '50 / 0' divides by zero"),
+        (GPR + "scale = '1e400 / 1'\n", "scale must be a positive, finite number"),
+        (GPR + "units = 'counts'\n", "counts need a scale to mV"),
+        (GPR + "full_scale = 32767\n", 'full_scale is a number of counts: give it with units = "counts"'),
         (GPR + "units = 'volts'\n", "units must be one of mV, counts, not 'volts'"),
         (GPR + "interleaved = 'yes'\n", "interleaved must be a bool, not 'yes'"),
-        (GPR + "interleaved = true\n", "interleaved traces need samples"),
+        (GPR + "interleaved = true\nsamples = 200\n", "interleaved traces need samples and trigger_period_s"),
         (GPR + "stack = 300\n", "stack must be at most 255"),
         (GPR.replace("sample_interval_ns = 0.1\n", ""), "needs sample_interval_ns"),
         (GPR.replace('msgtype = "other_gpr/msg/Scan"', 'msgtype = "Scan"'), "needs a msgtype like 'pkg/msg/Type'"),
@@ -113,6 +123,13 @@ sample_interval_ns = 0.1
         (GPR + "[reference]\npath = 'x'\n", "[reference]: unknown key(s) path"),
         ("format_version = 2\nlog_format = 'cmu-gpr'\n[roles.gpr]\ntopic = '/x'\n", "has files, not topics"),
         ("format_version = 2\nlog_format = 'csv'\n[roles.gpr]\n", "log_format must be one of ros, cmu-gpr"),
+        (CMU + "[roles.odom]\n", "a CMU-GPR log has no odom stream: remove [roles.odom]"),
+        (CMU + "[roles.wheels]\nunits = 'radians'\nleft = ['l']\nright = ['r']\n", 'units must be "metres"'),
+        (
+            CMU.replace("[roles.gpr]", "[roles.gpr]\ninterleaved = true\nsamples = 9\ntrigger_period_s = 1.0"),
+            "interleaved must be false",
+        ),
+        (CMU + "[reference]\nfile = '{sequence}.txt'\n", "reference is its total-station file"),
     ],
 )
 def test_every_misconfiguration_is_one_line_naming_the_file_and_key(tmp_path: Path, text: str, message: str) -> None:

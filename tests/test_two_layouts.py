@@ -116,3 +116,64 @@ def test_a_file_of_positions_only_is_drawn(world: tuple[Path, Path, Path], tmp_p
     _, _, csv = world
     fig = plot_sequence(sorted(csv.glob("*.h5"))[0], tmp_path / "cmu.png")
     assert (tmp_path / "cmu.png").stat().st_size > 10_000 and fig.axes
+
+
+def _one_sequence(raw: Path) -> Path:
+    return sorted(p for p in raw.iterdir() if p.is_dir())[0]
+
+
+def test_cmu_gpr_logs_are_named_by_their_directory_only_when_alone_there(
+    world: tuple[Path, Path, Path], tmp_path: Path
+) -> None:
+    raw, _, _ = world
+    first = _one_sequence(raw)
+    from marslgpr_data.convert import find_sequences
+    from marslgpr_data.topics import load_topics
+
+    flat = tmp_path / "flat"  # two archives side by side: each is its own sequence
+    flat.mkdir()
+    for stem in ("1613063428-0-gates_g-cmu-gpr", "1613063708-0-gates_g-cmu-gpr"):
+        shutil.copy(next(first.glob("*-cmu-gpr.zip")), flat / f"{stem}.zip")
+    assert [s.name for s in find_sequences(flat, load_topics())] == [
+        "1613063428-0-gates_g-cmu-gpr",
+        "1613063708-0-gates_g-cmu-gpr",
+    ]
+    # An extracted folder given as SRC is the sequence of the directory it lies in, like its zip.
+    (seq,) = find_sequences(first / "cmu-gpr", load_topics())
+    assert seq.name == first.name
+
+
+def test_a_damaged_archive_fails_its_own_sequence_and_no_other(world: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    raw, _, _ = world
+    first = _one_sequence(raw)
+    src = tmp_path / "src"
+    shutil.copytree(first / "ros1", src / first.name / "ros1")
+    shutil.copy(first / f"{first.name}_poses.txt", src / first.name)
+    broken = src / "A.4" / "1613064646-0-gates_g-cmu-gpr.zip"
+    broken.parent.mkdir()
+    broken.write_bytes(next(first.glob("*-cmu-gpr.zip")).read_bytes()[:5000])  # a download cut short
+    results = {r.name: r for r in convert(src, tmp_path / "h5", checksums=False)}
+    assert results[first.name].status is ConvertStatus.CONVERTED
+    assert results["A.4"].status is ConvertStatus.FAILED and str(broken) in results["A.4"].message
+    assert "\n" not in results["A.4"].message
+
+
+def test_a_named_description_picks_the_logs_of_its_kind(world: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    raw, _, _ = world
+    first = _one_sequence(raw)
+    (result,) = convert(raw, tmp_path / "h5", dataset="cmu-gpr", sequences=[first.name], checksums=False)
+    assert result.status is ConvertStatus.CONVERTED, result.message
+    with open_sequence(result.output) as f:
+        assert f.provenance.source_format == "cmu-gpr" and f.provenance.topics["name"] == "cmu-gpr"
+
+
+def test_asking_for_the_descriptions_own_stack_is_the_same_conversion(
+    world: tuple[Path, Path, Path], tmp_path: Path
+) -> None:
+    raw, _, _ = world
+    first = _one_sequence(raw)
+    runs = [
+        convert(raw, tmp_path, fmt="cmu-gpr", sequences=[first.name], params=params)[0].status
+        for params in (None, ConvertParams(stack=1, gpr_bound_mv=50.0), None, ConvertParams(stack=3))
+    ]
+    assert runs == ["converted", "skipped", "skipped", "converted"]

@@ -384,7 +384,8 @@ def upgrade(paths: tuple[Path, ...], dry_run: bool) -> None:
     read as it is, written anew under a temporary name, read back and checked, then renamed
     over the old one with a new .sha256 (a kill at any moment leaves the old file or the new
     one, never half of either). A file that is not intact (its .sha256 does not match, a
-    dataset fails its checks) is refused and left as it is. Exits 1 if any file was refused.
+    dataset fails its checks) is refused and left as it is; one without its .sha256 is
+    upgraded when every dataset passes. Exits 1 if any file was refused.
     """
     from ..h5.upgrade import UpgradeStatus
     from ..h5.upgrade import upgrade as run_upgrade
@@ -401,6 +402,8 @@ def upgrade(paths: tuple[Path, ...], dry_run: bool) -> None:
         else:
             what = "would be upgraded" if dry_run else "upgraded"
             say(f"{result.path}: {what} from format version {result.version}")
+            if result.reason and not result.reason.startswith("would"):
+                warn(f"{result.path}: {result.reason}")
 
     run_upgrade(files, dry_run=dry_run, on_result=on_result)
     if not quiet():

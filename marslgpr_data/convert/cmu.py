@@ -13,28 +13,39 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bags.cmu_gpr import CMU_GPR_FILES, CmuGprFolder, read_cmu_gpr
+from ..bags.cmu_gpr import CMU_GPR_FILES, CmuGprFolder, find_cmu_gpr, read_cmu_gpr
 from ..bags.formats import CMU_GPR, CMU_GPR_ZIP
+from ..errors import DataError
 from ..topics import TopicMap
 from .raw import Progress, RawStreams, Rows
 
 
 @dataclass(frozen=True)
 class CmuGprSource:
-    folder: CmuGprFolder
+    """A CMU-GPR sequence: its extracted folder, or its zip (opened only when read, so a damaged
+    archive fails its own sequence, not the planning of every other)."""
+
+    path: Path
 
     @property
     def format(self) -> str:
-        return CMU_GPR_ZIP if self.folder.is_zip else CMU_GPR
+        return CMU_GPR_ZIP if self.path.suffix.lower() == ".zip" else CMU_GPR
+
+    def folder(self) -> CmuGprFolder:
+        found = find_cmu_gpr(self.path)
+        if found is None:
+            raise DataError(f"{self.path}: no CMU-GPR sequence (no gpr_meas.csv) in it any more")
+        return found
 
     def files(self) -> list[Path]:
-        return self.folder.files()
+        return [self.path] if self.format == CMU_GPR_ZIP else self.folder().files()
 
     def describe(self) -> str:
-        return f"the CMU-GPR {'archive' if self.folder.is_zip else 'folder'} {self.folder.where}"
+        return f"the CMU-GPR {'archive' if self.format == CMU_GPR_ZIP else 'folder'} {self.path}"
 
     def read(self, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams:
-        log = read_cmu_gpr(self.folder)
+        folder = self.folder()
+        log = read_cmu_gpr(folder)
         if progress is not None:
             rows = len(log.gpr_stamps) + len(log.total_station.stamps)
             progress(rows, rows)
@@ -44,19 +55,19 @@ class CmuGprSource:
             q = log.imu.orientation
             imu = Rows(log.imu.stamps, np.column_stack([q, log.imu.gyro, log.imu.accel]))
         elif "imu" in topics.roles and not topics.role("imu").optional:
-            warnings.append(f"no {CMU_GPR_FILES['imu'][0]} in {self.folder.where} (the file has no imu data)")
+            warnings.append(f"no {CMU_GPR_FILES['imu'][0]} in {folder.where} (the file has no imu data)")
         if log.wheels is not None and "wheels" in topics.roles:
             wheels = Rows(log.wheels.stamps, log.wheels.distance.reshape(-1, 1))
         elif "wheels" in topics.roles and not topics.role("wheels").optional:
-            warnings.append(f"no {CMU_GPR_FILES['wheels'][0]} in {self.folder.where} (the file has no wheels data)")
+            warnings.append(f"no {CMU_GPR_FILES['wheels'][0]} in {folder.where} (the file has no wheels data)")
         return RawStreams(
-            source=self.folder.where,
+            source=folder.where,
             gpr_stamps=log.gpr_stamps,
             gpr_payloads=list(log.gpr_counts),
             imu=imu,
             wheels=wheels,
             reference=Rows(log.total_station.stamps, log.total_station.position),
-            reference_source=self.folder.location(CMU_GPR_FILES["total_station"][0]),
+            reference_source=folder.location(CMU_GPR_FILES["total_station"][0]),
             warnings=warnings,
             counts=dict(log.counts),
         )

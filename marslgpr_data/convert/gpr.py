@@ -92,15 +92,14 @@ def split_messages(
 def reasons(traces: np.ndarray, sensor: GPRSensor) -> np.ndarray:
     """Why each raw trace (in the sensor's units) is dropped (``KEPT`` if it is not).
 
-    In mV a sample beyond the bound is out of range. In counts a sample AT the bound is too: an
-    ADC clips at its full scale, so a clipped sample cannot be told from one beyond it.
+    A sample beyond the bound (in mV) is out of range, and so is one at the ADC's full scale
+    (counts): a clipped sample cannot be told from one beyond the bound.
     """
     reason = np.full(traces.shape[0], KEPT, dtype=np.uint8)
     with np.errstate(invalid="ignore"):
-        if sensor.units == "counts":
-            beyond = np.abs(traces) >= np.floor(sensor.bound_mv / sensor.scale + 1e-6)
-        else:
-            beyond = np.abs(traces * sensor.scale) > sensor.bound_mv
+        beyond = np.abs(traces * sensor.scale) > sensor.bound_mv
+        if sensor.full_scale is not None:
+            beyond |= np.abs(traces) >= sensor.full_scale
         reason[beyond.any(axis=1)] = OUT_OF_RANGE
     reason[~np.isfinite(traces).all(axis=1)] = NOT_FINITE
     return reason

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 from .. import __version__
 from ..h5.attributes import Provenance, Source
@@ -37,7 +38,7 @@ class ConvertJob:
 class ConvertStatus(StrEnum):
     CONVERTED = "converted"
     SKIPPED = "skipped"
-    """An up-to-date output exists (same sources, parameters, topics and format)."""
+    """An up-to-date output exists (same sources, source format, parameters and rig description)."""
     FAILED = "failed"
     """Nothing was written; ``ConvertResult.message`` says why."""
 
@@ -51,6 +52,13 @@ class ConvertResult:
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+
+
+def recorded_parameters(job: ConvertJob) -> dict[str, Any]:
+    """The parameters as the file records them: an override equal to the rig's own value is
+    recorded as none (so asking for the description's stack is the same conversion)."""
+    bound, stack = job.topics.gpr.overriding(job.params.gpr_bound_mv, job.params.stack)
+    return replace(job.params, gpr_bound_mv=bound, stack=stack).to_dict()
 
 
 def provenance(job: ConvertJob) -> Provenance:
@@ -67,7 +75,7 @@ def provenance(job: ConvertJob) -> Provenance:
         source_format=str(job.source.format),
         source_root=str(root),
         sources=tuple(Source.of(p, root) for p in files),
-        parameters=job.params.to_dict(),
+        parameters=recorded_parameters(job),
         topics=job.topics.to_dict(),
         checksums=job.checksums,
     )

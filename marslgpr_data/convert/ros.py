@@ -14,7 +14,7 @@ from ..bags.reader import BagReader, TopicInfo
 from ..errors import ConfigError, DataError
 from ..topics import STREAM_ROLES, TopicMap
 from .poses import read_tum
-from .raw import Progress, RawStreams, Rows
+from .raw import IMU_COLUMNS, ODOM_COLUMNS, POSE_COLUMNS, Progress, RawStreams, Rows
 from .timeline import header_seconds
 
 
@@ -37,7 +37,7 @@ class RosSource:
 
     def describe(self) -> str:
         bag = f"the {self.format} bag {', '.join(str(p) for p in self.paths)}"
-        return bag + (f" and the poses {self.pose_file}" if self.pose_file is not None else " (no reference poses)")
+        return bag + (f" and the poses {self.pose_file}" if self.pose_file is not None else "")
 
     def read(self, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams:
         with BagReader(list(self.paths)) as reader:
@@ -131,15 +131,29 @@ class _Extract:
         self._joint_index: tuple[list[str], list[int]] | None = None
 
     def add(self, role: str, log_ns: int, msg: Any) -> None:
+        try:
+            value = getattr(self, role)(msg)
+        except (AttributeError, TypeError) as exc:  # a message type without the role's fields
+            what = f"[roles.{role}] of {self.topics.source}" if role != "reference" else f"{self.topics.source}"
+            raise ConfigError(
+                f"{self.source}: a {role} message ({getattr(msg, '__msgtype__', type(msg).__name__)}) cannot be "
+                f"read as {role} data ({exc}); check the topic, msgtype and field of {what}"
+            ) from None
         header = getattr(msg, "header", None)
         self.stamps[role].append(header_seconds(msg) if header is not None else log_ns * 1e-9)
-        self.values[role].append(getattr(self, role)(msg))
+        self.values[role].append(value)
 
     def gpr(self, msg: Any) -> np.ndarray:
         name = self.topics.gpr.field
         try:
             # A copy: the deserialized array is a view that would keep the read buffer alive.
-            return np.array(getattr(msg, name))
+            samples = np.array(getattr(msg, name))
+            if samples.ndim != 1 or samples.dtype.kind not in "iuf":
+                raise ConfigError(
+                    f"{self.source}: field {name!r} of a GPR message is not an array of numbers; "
+                    f"set field in [roles.gpr] of {self.topics.source} to the one holding the samples"
+                )
+            return samples
         except AttributeError:
             names = getattr(msg, "__dataclass_fields__", {})
             fields = ", ".join(f for f in names if not f.startswith("__") and f != "header")
@@ -218,9 +232,9 @@ def _read_bag(reader: BagReader, topics: TopicMap, allow_partial: bool, progress
         source=reader.name,
         gpr_stamps=np.array(extract.stamps["gpr"], dtype=np.float64),
         gpr_payloads=extract.values["gpr"],
-        imu=extract.rows("imu", 10) if "imu" in present else None,
+        imu=extract.rows("imu", len(IMU_COLUMNS)) if "imu" in present else None,
         wheels=extract.rows("wheels", len(wheels.columns)) if "wheels" in present and wheels else None,
-        odom=extract.rows("odom", 9) if "odom" in present else None,
-        reference=extract.rows("reference", 7) if "reference" in present else None,
+        odom=extract.rows("odom", len(ODOM_COLUMNS)) if "odom" in present else None,
+        reference=extract.rows("reference", len(POSE_COLUMNS)) if "reference" in present else None,
         warnings=[*lost, *missing],
     )

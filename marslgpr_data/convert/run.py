@@ -49,7 +49,7 @@ def stale_reasons(job: ConvertJob) -> list[str]:
     if not job.output.is_file():
         return ["no output yet"]
     try:
-        with SequenceFile(job.output) as f:  # refuses another format version
+        with SequenceFile(job.output) as f:  # an older version reads in today's terms; a newer is refused
             recorded = f.provenance
         changed = recorded.differences(provenance(job), hash_touched=job.checksums)
     except DataError as exc:
@@ -120,7 +120,7 @@ def plan_jobs(
     catalogues: dict[str, Catalogue] = {}
     jobs = []
     for seq in chosen:
-        source = seq.pick(fmt)
+        source = seq.pick(fmt, topics.log_format if topics is not None else None)
         rig = describe(source)
         catalogue = catalogues.setdefault(rig.name, Catalogue.around(src, rig.name))
         dataset, split = catalogue.describe(seq.name)

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..checksums import sha256
 from ..errors import DataError
+from ..h5.schema import STREAMS
 from ..h5.writer import write_sequence_file
 from ..sensors import GPRSensor
 from ..words import plural
@@ -69,7 +70,7 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         digests = hasher.result()
     warnings = [*raw.warnings, *_warnings(counts)]
     sources = tuple(replace(s, sha256=d) for s, d in zip(before.sources, digests, strict=True))
-    streams = tuple(g for g in ("gpr", "imu", "wheels", "odom", "reference") if f"{g}/stamps" in arrays)
+    streams = tuple(g for g in STREAMS if f"{g}/stamps" in arrays)
     made = replace(
         before,
         sources=sources,

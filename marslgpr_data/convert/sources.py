@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ..bags.cmu_gpr import CMU_GPR_FILES, find_cmu_gpr
 from ..bags.formats import CMU_GPR, CMU_GPR_ZIP, FILE_SUFFIXES, FORMAT_PREFERENCE, SOURCE_PREFERENCE, BagFormat
-from ..errors import UsageError
+from ..errors import DataError, UsageError
 from ..topics import TopicMap
 from .cmu import CmuGprSource
 from .raw import LogSource
@@ -41,13 +41,19 @@ class FoundSequence:
     sources: dict[str, LogSource] = field(default_factory=dict)
     pose_file: Path | None = None
 
-    def pick(self, fmt: str | None = None) -> LogSource:
+    def pick(self, fmt: str | None = None, log_format: str | None = None) -> LogSource:
+        """The log to read: of format ``fmt``, else the first of ``SOURCE_PREFERENCE`` it has (of
+        the kind ``log_format`` names, ``ros`` or ``cmu-gpr``, when a description is given)."""
         if fmt is not None:
             if fmt not in self.sources:
                 have = ", ".join(self.sources) or "none"
                 raise UsageError(f"sequence {self.name} has no {fmt} log (it has {have}); pick one of those")
             return self._with_poses(self.sources[fmt])
-        for candidate in SOURCE_PREFERENCE:
+        kinds = {"ros": FORMAT_PREFERENCE, "cmu-gpr": (CMU_GPR, CMU_GPR_ZIP)}.get(log_format or "", SOURCE_PREFERENCE)
+        for candidate in kinds:
+            if candidate in self.sources:
+                return self._with_poses(self.sources[candidate])
+        for candidate in SOURCE_PREFERENCE:  # none of that kind: the caller says it does not fit
             if candidate in self.sources:
                 return self._with_poses(self.sources[candidate])
         raise UsageError(f"sequence {self.name} has no log")
@@ -64,16 +70,34 @@ def _ros2_format(bag_dir: Path) -> str:
     return BagFormat.ROS2_MCAP if mcap else BagFormat.ROS2_SQLITE
 
 
+def _cmu_gpr_named(path: Path) -> bool:
+    """Named like the dataset's archives (``...-cmu-gpr.zip``) or their extracted folders."""
+    return path.name.removesuffix(".zip").endswith(CMU_GPR)
+
+
 def _sequence_name(path: Path) -> str:
-    """A log's sequence name: a bag's stem without a split suffix (``NAME_0.bag``, ``NAME_0.mcap``);
-    a CMU-GPR archive's (or its extracted folder's) directory."""
-    stem = path.name.removesuffix(".zip")
-    if stem.endswith(CMU_GPR) and path.parent.name:
-        return path.parent.name
+    """A log's sequence name: a bag's stem without a split suffix (``NAME_0.bag``, ``NAME_0.mcap``).
+    A CMU-GPR archive (or extracted folder) named like the dataset's takes the name of the
+    directory it lies in, when it is the only one of its kind there."""
+    if _cmu_gpr_named(path) and path.parent.name:
+        siblings = [p for p in path.parent.iterdir() if _cmu_gpr_named(p) and p.is_dir() == path.is_dir()]
+        if len(siblings) == 1:
+            return path.parent.name
     if path.is_dir():
         return path.name
     match = _SPLIT.match(path.stem)
     return match.group("name") if match else path.stem
+
+
+def _is_cmu_gpr_zip(path: Path) -> bool:
+    """A zip holding a CMU-GPR sequence, or one named like the dataset's archives (a damaged one
+    then fails its own sequence when read, with the reason)."""
+    if path.suffix.lower() != ".zip":
+        return False
+    try:
+        return find_cmu_gpr(path) is not None
+    except DataError:
+        return _cmu_gpr_named(path)
 
 
 def _split_index(path: Path) -> int:
@@ -100,7 +124,7 @@ def _scan(directory: Path, depth: int = 0) -> list[tuple[str, str, Path]]:
             found.extend(_scan(entry, depth + 1))
         elif entry.suffix in FILE_SUFFIXES:
             found.append((_sequence_name(entry), FILE_SUFFIXES[entry.suffix], entry))
-        elif entry.suffix.lower() == ".zip" and find_cmu_gpr(entry) is not None:
+        elif _is_cmu_gpr_zip(entry):
             found.append((_sequence_name(entry), CMU_GPR_ZIP, entry))
     return found
 
@@ -137,9 +161,12 @@ def _collect(found: list[tuple[str, str, Path]], owner_of) -> dict[str, FoundSeq
 
 def _source(fmt: str, paths: list[Path]) -> LogSource:
     if fmt in (CMU_GPR, CMU_GPR_ZIP):
-        folder = find_cmu_gpr(paths[0])
-        assert folder is not None, "found by _scan"
-        return CmuGprSource(folder)
+        if len(paths) > 1:
+            raise UsageError(
+                f"several CMU-GPR {'archives' if fmt == CMU_GPR_ZIP else 'folders'} for one sequence "
+                f"({', '.join(map(str, paths))}); put each in a directory of its own, named after its sequence"
+            )
+        return CmuGprSource(paths[0])
     # Split files are read together in part order; a bag directory stands alone.
     parts = tuple(sorted(paths, key=_split_index)) if all(p.is_file() for p in paths) else (paths[0],)
     return RosSource(fmt, parts)
@@ -158,7 +185,7 @@ def _find_pose_file(name: str, near: list[Path], far: list[Path], topics: TopicM
 
 def _file_format(path: Path) -> str:
     fmt = FILE_SUFFIXES.get(path.suffix)
-    if fmt is None and path.suffix.lower() == ".zip" and find_cmu_gpr(path) is not None:
+    if fmt is None and _is_cmu_gpr_zip(path):
         return CMU_GPR_ZIP
     if fmt is None:
         raise UsageError(
@@ -179,7 +206,8 @@ def find_sequences(src: Path, topics: TopicMap, names: list[str] | None = None) 
         found = _scan(src)
         is_one = (src / "metadata.yaml").is_file() or (src / _CMU_GPR_CSV).is_file()
         is_one = is_one or any(n == src.name for n, _, _ in found)
-        single, home = (src.name if is_one else None), src
+        single = (_sequence_name(src) if (src / _CMU_GPR_CSV).is_file() else src.name) if is_one else None
+        home = src
     if single is not None:
         sequences = _collect(found, lambda path, name: single)
     else:

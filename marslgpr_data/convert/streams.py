@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from ..platform import Platform
 from ..sensors import WheelSensor
-from .raw import Rows
+from .raw import IMU_COLUMNS, ODOM_COLUMNS, Rows
 from .timeline import in_time_order
 
 Arrays = dict[str, np.ndarray]
@@ -33,7 +33,7 @@ def orientation_and_yaw(quaternions: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 def imu_arrays(rows: Rows) -> tuple[Arrays, Counts]:
     """Rows of ``raw.IMU_COLUMNS``."""
-    ordered = in_time_order(rows.stamps, rows.values, 10)
+    ordered = in_time_order(rows.stamps, rows.values, len(IMU_COLUMNS))
     quat, yaw = orientation_and_yaw(ordered.values[:, :4])
     arrays = {
         "imu/stamps": ordered.stamps,
@@ -86,7 +86,7 @@ def wheel_arrays(rows: Rows, sensor: WheelSensor, platform: Platform) -> tuple[A
 
 def odom_arrays(rows: Rows) -> tuple[Arrays, Counts]:
     """Rows of ``raw.ODOM_COLUMNS``."""
-    ordered = in_time_order(rows.stamps, rows.values, 9)
+    ordered = in_time_order(rows.stamps, rows.values, len(ODOM_COLUMNS))
     _, yaw = orientation_and_yaw(ordered.values[:, 3:7])
     arrays = {
         "odom/stamps": ordered.stamps,

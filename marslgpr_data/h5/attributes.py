@@ -36,7 +36,7 @@ ROOT_ATTRIBUTES: dict[str, str] = {
     "sequence": "the sequence name",
     "toolkit_version": "marslgpr-data version that converted it",
     "created": "when it was converted, ISO 8601 UTC",
-    "source_format": "the raw format read: ros1, ros2-mcap, ros2-sqlite, mcap",
+    "source_format": "the raw format read: ros1, ros2-mcap, ros2-sqlite, mcap, cmu-gpr, cmu-gpr-zip",
     "source_root": "absolute directory the source paths are relative to, on the converting machine",
     "sources": "JSON list: each source file's path (relative to source_root), size, mtime_ns, sha256 or null",
     "parameters": "JSON: every conversion parameter, the platform's geometry and sensor constants included",

@@ -31,6 +31,8 @@ from .attributes import GROUP_DESCRIPTIONS, Provenance
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
+STREAMS = ("gpr", "imu", "wheels", "odom", "reference")
+"""The stream groups a file can hold, in the order its ``streams`` attribute lists them."""
 OPTIONAL_GROUPS = ("imu", "wheels", "odom")
 """Groups a file holds only when its log had the stream."""
 CHUNK_BYTES = 1 << 18
@@ -106,7 +108,11 @@ SCHEMA: dict[str, DatasetSpec] = dict(
         (
             "wheels/distance",
             DatasetSpec(
-                "float64", (2,), "m", "left, right side distance (front/rear mean) since start", "wheels/stamps"
+                "float64",
+                (2,),
+                "m",
+                "left, right side distance since start (the mean of each side's joints; a distance encoder's in both)",
+                "wheels/stamps",
             ),
         ),
         ("wheels/linear_velocity", DatasetSpec("float64", (), "m/s", "(v_r + v_l) / 2, body x", "wheels/stamps")),

@@ -19,9 +19,9 @@ from typing import Any
 
 from ..errors import ConfigError, DataError
 from ..topics import parse_topics
+from .schema import STREAMS
 
 V1_PLATFORM_GPR = ("gpr_samples", "gpr_sample_interval_ns", "gpr_rate_hz", "gpr_stack", "gpr_centre_frequency_mhz")
-V1_STREAMS = ("gpr", "imu", "wheels", "odom", "reference")
 
 
 def current_attrs(attrs: Mapping[str, Any], version: int, where: str | Path) -> dict[str, Any]:
@@ -43,17 +43,15 @@ def _from_v1(attrs: Mapping[str, Any], where: str | Path) -> dict[str, Any]:
         raise DataError(f"{where}: attribute topics is corrupt ({exc}); convert the sequence again") from None
     parameters = {**parameters, "platform": platform}
     # Version 1 recorded the stack and bound used; they override the description only where they differ.
-    if parameters.get("stack") == described.gpr.stack:
-        parameters["stack"] = None
-    if parameters.get("gpr_bound_mv") == described.gpr.bound_mv:
-        parameters["gpr_bound_mv"] = None
-    used = described.gpr.with_overrides(parameters.get("gpr_bound_mv"), parameters.get("stack"))
+    bound, stack = described.gpr.overriding(parameters.get("gpr_bound_mv"), parameters.get("stack"))
+    parameters.update(gpr_bound_mv=bound, stack=stack)
+    used = described.gpr.with_overrides(bound, stack)
     return {
         **attrs,
         "format_version": 2,
         "parameters": parameters,
         "topics": described.to_dict(),
         "gpr": {**used.to_dict(), "measured": []},
-        "streams": list(V1_STREAMS),
+        "streams": list(STREAMS),  # version 1 always held every stream
         "heading_source": "reference",
     }
