@@ -24,12 +24,30 @@ EXIT_CODE = 130
 """128 + SIGINT, what a shell reports for a program stopped by Ctrl-C."""
 
 
+_deferring = 0
+"""Inside ``deferred()``: a first Ctrl-C is remembered, and raised when the block ends."""
+
+
 def _on_sigint(signum: int, frame: FrameType | None) -> None:
     if _requested.is_set():
         os.write(2, b"interrupted again: exiting now\n")
         os._exit(EXIT_CODE)
     _requested.set()
-    raise KeyboardInterrupt
+    if not _deferring:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Run a few steps that must not be cut in the middle (a rename and the file's ``.sha256``):
+    a Ctrl-C during the block takes effect when it ends. A second one still exits at once."""
+    global _deferring
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+    checkpoint()
 
 
 def checkpoint() -> None:

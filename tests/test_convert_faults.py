@@ -302,3 +302,22 @@ def test_other_exceptions_ignored_in_a_finalizer_are_still_reported() -> None:
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
     assert "a real bug in a finalizer" in run.stderr
+
+
+def test_a_ctrl_c_inside_a_deferred_block_takes_effect_when_it_ends() -> None:
+    """The rename of a new file and its .sha256 are never cut apart by a Ctrl-C."""
+    code = (
+        "import os, signal, sys\n"
+        "from marslgpr_data import interrupt\n"
+        "steps = []\n"
+        "with interrupt.handling_sigint():\n"
+        "    try:\n"
+        "        with interrupt.deferred():\n"
+        "            os.kill(os.getpid(), signal.SIGINT)\n"
+        "            steps.append('renamed'); steps.append('sha256 written')\n"
+        "    except KeyboardInterrupt:\n"
+        "        sys.exit(7 if steps == ['renamed', 'sha256 written'] else 8)\n"
+        "sys.exit(0)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert run.returncode == 7, run.stderr

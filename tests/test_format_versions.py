@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import shutil
 from pathlib import Path
@@ -117,3 +118,24 @@ def test_a_file_whose_upgrade_was_killed_before_its_sha256_upgrades(old: Path) -
     (result,) = upgrade([old])
     assert result.status is UpgradeStatus.UPGRADED and "had no" in result.reason
     assert validate_file(old, check_sources=False) == []
+
+
+def test_an_upgrade_whose_sha256_cannot_be_written_keeps_the_new_file(
+    old: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An upgraded file may be the only copy: a full disk at its .sha256 never deletes it."""
+    from marslgpr_data.errors import OutputError
+    from marslgpr_data.h5 import writer
+
+    def full(path: Path, digest: str) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(writer, "write_checksum", full)
+    with pytest.raises(OutputError, match=r"is written and checked, but its \.sha256 could not be"):
+        upgrade([old])
+    assert not sidecar(old).exists()
+    with open_sequence(old) as f:
+        assert f.format_version == FORMAT_VERSION
+    monkeypatch.undo()
+    assert validate_file(old, check_sources=False, with_sidecar=False) == []
+    assert [r.status for r in upgrade([old])] == [UpgradeStatus.CURRENT]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import interrupt
 from ..atomic import fsync_directory, partial_path, write_file
 from ..errors import OutputError
 from .attributes import Provenance
@@ -24,7 +25,8 @@ def write_sequence_file(name: str, output: Path, arrays: Mapping[str, np.ndarray
 
     The old ``.sha256`` goes first and the new one comes last: wherever a kill lands, a file
     and a ``.sha256`` beside it always belong together, and a file without one reads as an
-    unfinished conversion (``validate`` says so, ``convert`` does it again).
+    unfinished conversion (``validate`` says so, ``convert`` does it again). A Ctrl-C waits for
+    those last steps; a ``.sha256`` that cannot be written leaves the checked file without one.
     """
     tmp = partial_path(output)
     renamed = False
@@ -40,15 +42,22 @@ def write_sequence_file(name: str, output: Path, arrays: Mapping[str, np.ndarray
                 f"{name}: the written file {output} failed its own check ({problems[0]}); nothing was kept. "
                 "If the destination disk is sound, please report this with the source log"
             )
-        sidecar(output).unlink(missing_ok=True)
-        os.replace(tmp, output)
-        renamed = True
-        write_checksum(output, digest)
-        fsync_directory(output.parent)
+        with interrupt.deferred():  # a Ctrl-C never leaves the new file without its .sha256
+            sidecar(output).unlink(missing_ok=True)
+            os.replace(tmp, output)
+            renamed = True
+            write_checksum(output, digest)
+            fsync_directory(output.parent)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        if renamed:  # no .sha256 could be written: the new file is not kept either
-            output.unlink(missing_ok=True)
+        if renamed:
+            # The file is in place and was verified; only its .sha256 is missing. It is kept: an
+            # upgraded file may be the only copy. Without a .sha256 it reads as unfinished, so
+            # `convert` does it again and `upgrade` checks every dataset before taking it.
+            raise OutputError(
+                f"{name}: {output} is written and checked, but its .sha256 could not be ({exc.strerror or exc}); "
+                "free space on the destination (or fix its permissions) and run again"
+            ) from exc
         raise OutputError(
             f"{name}: cannot write {output} ({exc.strerror or exc}); "
             "free space on the destination (or fix its permissions) and run again"
