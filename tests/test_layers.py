@@ -28,7 +28,9 @@ LAYERS: dict[str, set[str]] = {
     "synth": BASE | {"bags", "catalogue"},
     "download": BASE | {"catalogue"},
     "datasets": BASE | {"h5", "catalogue"},
-    "cli": BASE | {"bags", "h5", "catalogue", "convert", "synth", "download", "datasets"},
+    "metrics": BASE,
+    "baselines": BASE | {"h5", "catalogue", "datasets", "metrics", "baselines"},
+    "cli": BASE | {"bags", "h5", "catalogue", "convert", "synth", "download", "datasets", "metrics", "baselines"},
     "__main__": {"cli"},
     "__init__": BASE | {"datasets"},  # only inside __getattr__: ``marslgpr_data.SequenceDataset`` on first use
 }
