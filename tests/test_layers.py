@@ -29,7 +29,7 @@ LAYERS: dict[str, set[str]] = {
     "download": BASE | {"catalogue"},
     "datasets": BASE | {"h5", "catalogue"},
     "metrics": BASE,
-    "baselines": BASE | {"h5", "catalogue", "datasets", "metrics", "baselines"},
+    "baselines": BASE | {"h5", "catalogue", "datasets", "metrics"},
     "cli": BASE | {"bags", "h5", "catalogue", "convert", "synth", "download", "datasets", "metrics", "baselines"},
     "__main__": {"cli"},
     "__init__": BASE | {"datasets"},  # only inside __getattr__: ``marslgpr_data.SequenceDataset`` on first use

@@ -169,6 +169,15 @@ class SequenceEntry:
     info: dict[str, Any] = field(default_factory=dict)
     """Any other fields of the sequence (``synthetic``: how synth made it): kept, never interpreted."""
 
+    @property
+    def site(self) -> str | None:
+        """Where it was recorded, when the manifest says: ``site`` (CMU-GPR's ``gates_g``,
+        ``nsh_b``), or the terrain synth drove it on."""
+        site = self.info.get("site")
+        if site is None and isinstance(self.info.get("synthetic"), dict):
+            site = self.info["synthetic"].get("site")
+        return str(site) if site is not None else None
+
 
 @dataclass(frozen=True)
 class Manifest:
