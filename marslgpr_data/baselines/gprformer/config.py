@@ -1,0 +1,244 @@
+"""``GPRFormerConfig``: every number and switch of the GPRFormer model and of its training.
+
+The defaults are the paper's model (section III-B) and its training (section V-A); where the
+paper gives no value the choice is marked *not in the paper* and explained in docs/baselines.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Literal
+
+from ...errors import ConfigError, ParameterError
+
+Pooling = Literal["dual", "mean"]
+POOLINGS: tuple[str, ...] = ("dual", "mean")
+OPTIMIZERS: tuple[str, ...] = ("adam",)
+LR_SCHEDULES: tuple[str, ...] = ("linear", "constant")
+LOSSES: tuple[str, ...] = ("mse", "gaussian_nll")
+
+
+@dataclass(frozen=True)
+class GPRFormerConfig:
+    """The GPRFormer model and its training, defaults from the MarsLGPR paper.
+
+    Each ablation of the paper's Table V is one switch here: ``encoder=False`` (no linear
+    encoder), ``dropout=0.0`` (no dropout), ``pooling="mean"`` (no sequence pooling),
+    ``layers=1, heads=1`` (one layer, one head), ``alpha=0.7`` (alpha frozen, Fig. 7) and
+    ``window`` (the k of Fig. 6). The B-scan-filter ablation is not a model switch: it is the
+    dataset's ``SequenceDataset(..., filters=None)``.
+
+    ``samples`` and ``window`` must match the data (``SequenceDataset.samples`` and
+    ``.window``): 200 samples a trace on MarsLGPR, 201 on CMU-GPR.
+    """
+
+    # --- the input
+    samples: int = 200
+    """Samples a GPR trace (the token length before the encoder); from the data, never assumed."""
+    window: int = 10
+    """k, the traces a window (one token each); the paper's k = 10."""
+
+    # --- the model
+    encoder: bool = True
+    """A linear encoder from ``samples`` to ``width`` a trace; False (ablation): the tokens are the
+    raw traces, of width ``samples``, and ``heads`` must divide ``samples``."""
+    width: int = 256
+    """Token width after the encoder (the paper's 256); unused when ``encoder`` is False."""
+    layers: int = 6
+    """Transformer encoder layers (pre-norm, GELU)."""
+    heads: int = 4
+    """Attention heads a layer; must divide the token width (``token_width``)."""
+    mlp_ratio: float = 3.0
+    """Feed-forward hidden width over the token width (3.0: 768 for 256)."""
+    dropout: float = 0.1
+    """One rate for every dropout: after the positional embedding, in attention, in the
+    feed-forward networks and in the regression head (the paper's p = 0.1; 0 is the ablation)."""
+    pooling: Pooling = "dual"
+    """``"dual"``: the paper's dual sequence pooling; ``"mean"`` (ablation): the plain mean of the
+    post-transformer tokens, no pooling layers and no alpha."""
+    alpha: float | None = None
+    """None: alpha is learned, from ``alpha_init``; a value in [0, 1]: frozen at it (Fig. 7)."""
+    alpha_init: float = 0.5
+    """Where a learned alpha starts (*not in the paper*: 0.5, no side preferred; the paper's
+    learned alpha ends at 0.701)."""
+    head_hidden: int = 128
+    """Hidden width of the two-layer regression head (*not in the paper*)."""
+    heteroscedastic: bool = False
+    """Also predict the log-variance of the displacement: ``forward`` returns ``(mean, log_var)``
+    (*not in the paper*, which predicts the displacement alone); trained with ``gaussian_nll``."""
+
+    # --- the training
+    batch_size: int = 128
+    optimizer: str = "adam"
+    learning_rate: float = 1e-4
+    """*Not in the paper* for GPRFormer: 1e-4, the rate it gives for its other learned baseline
+    (Wick.*), trained the same way (Adam, MSE)."""
+    lr_schedule: str = "linear"
+    """``"linear"``: from ``learning_rate`` down to ``learning_rate * lr_end_factor`` over the
+    epochs (the paper's linear scheduler, "for better fine-tuning later in the training");
+    ``"constant"``."""
+    lr_end_factor: float = 0.01
+    """Where the linear schedule ends, as a fraction of ``learning_rate`` (*not in the paper*)."""
+    epochs: int = 100
+    """*Not in the paper* for GPRFormer (its Wick.* ran 250 epochs on CMU-GPR, 60 on MarsLGPR)."""
+    loss: str = "mse"
+    """``"mse"`` (the paper's), or ``"gaussian_nll"`` for a heteroscedastic model (and only then)."""
+    seed: int = 0
+    """Seeds the weights' initialization and the training's shuffling."""
+
+    def __post_init__(self) -> None:
+        for name in ("encoder", "heteroscedastic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(name, f"must be True or False, not {getattr(self, name)!r}")
+        for name, least in (
+            ("samples", 1),
+            ("window", 2),
+            ("width", 1),
+            ("layers", 1),
+            ("heads", 1),
+            ("head_hidden", 1),
+            ("batch_size", 1),
+            ("epochs", 1),
+        ):
+            value = getattr(self, name)
+            if not _whole(value):
+                raise ParameterError(name, f"must be a whole number, not {value!r}")
+            if value < least:
+                raise ParameterError(name, f"must be at least {least}, not {value}")
+        if not _whole(self.seed):
+            raise ParameterError("seed", f"must be a whole number, not {self.seed!r}")
+        for name in ("mlp_ratio", "dropout", "alpha_init", "learning_rate", "lr_end_factor"):
+            value = getattr(self, name)
+            if not _number(value) or not math.isfinite(value):
+                raise ParameterError(name, f"must be a finite number, not {value!r}")
+        if self.alpha is not None and (not _number(self.alpha) or not math.isfinite(self.alpha)):
+            raise ParameterError("alpha", f"must be None (learned) or a number in [0, 1], not {self.alpha!r}")
+
+        width = self.token_width
+        if self.heads > width or width % self.heads:
+            where = "the width" if self.encoder else "samples (the token width without the encoder)"
+            divisors = [h for h in range(1, width + 1) if width % h == 0]
+            raise ParameterError(
+                "heads",
+                f"must divide {where}, {width}, not {self.heads}; heads that do: {', '.join(map(str, divisors))}",
+            )
+        if not self.mlp_ratio > 0:
+            raise ParameterError("mlp_ratio", f"must be positive, not {self.mlp_ratio:g}")
+        if self.ffn_hidden < 1:
+            raise ParameterError("mlp_ratio", f"gives no feed-forward width ({width} x {self.mlp_ratio:g} < 1)")
+        if not 0 <= self.dropout < 1:
+            raise ParameterError("dropout", f"must be in [0, 1), not {self.dropout:g}")
+        if self.pooling not in POOLINGS:
+            raise ParameterError("pooling", f"must be one of {', '.join(POOLINGS)}, not {self.pooling!r}")
+        if self.alpha is not None:
+            if not 0 <= self.alpha <= 1:
+                raise ParameterError("alpha", f"must be in [0, 1] (or None: learned), not {self.alpha:g}")
+            if self.pooling != "dual":
+                raise ParameterError(
+                    "alpha", f"weighs the dual pooling: it means nothing with pooling {self.pooling!r}"
+                )
+        if not 0 <= self.alpha_init <= 1:
+            raise ParameterError("alpha_init", f"must be in [0, 1], not {self.alpha_init:g}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ParameterError("optimizer", f"must be one of {', '.join(OPTIMIZERS)}, not {self.optimizer!r}")
+        if not self.learning_rate > 0:
+            raise ParameterError("learning_rate", f"must be positive, not {self.learning_rate:g}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ParameterError("lr_schedule", f"must be one of {', '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
+        if not 0 <= self.lr_end_factor <= 1:
+            raise ParameterError("lr_end_factor", f"must be in [0, 1], not {self.lr_end_factor:g}")
+        if self.loss not in LOSSES:
+            raise ParameterError("loss", f"must be one of {', '.join(LOSSES)}, not {self.loss!r}")
+        wanted = "gaussian_nll" if self.heteroscedastic else "mse"
+        if self.loss != wanted:
+            why = "a heteroscedastic model" if self.heteroscedastic else "a model without a variance output"
+            raise ParameterError("loss", f"must be {wanted!r} for {why}, not {self.loss!r}")
+
+    @property
+    def token_width(self) -> int:
+        """d, the width of a token through the transformer: ``width``, or ``samples`` without encoder."""
+        return self.width if self.encoder else self.samples
+
+    @property
+    def ffn_hidden(self) -> int:
+        """The feed-forward networks' hidden width, ``int(token_width * mlp_ratio)`` (as CCT)."""
+        return int(self.token_width * self.mlp_ratio)
+
+    @property
+    def alpha_learned(self) -> bool:
+        """Whether alpha is a trained parameter (dual pooling, ``alpha`` None)."""
+        return self.pooling == "dual" and self.alpha is None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field by name, plain values (what ``from_dict`` reads back)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> GPRFormerConfig:
+        """The config ``to_dict`` (or a TOML/JSON table of the same keys) describes; unknown keys
+        and values of the wrong type are refused (``ConfigError`` naming the key), missing keys
+        take the defaults, impossible values are refused as ``ConfigError`` too."""
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"GPRFormer config must be a table of names and values, not {values!r}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(str(k) for k in set(values) - known)
+        if unknown:
+            raise ConfigError(f"unknown GPRFormer config keys {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        for name, value in values.items():
+            kind = _KINDS[name]
+            if value is None and name in _OPTIONAL:
+                continue
+            if kind is bool:
+                ok, like = isinstance(value, bool), "true or false"
+            elif kind is int:
+                ok, like = _whole(value), "a whole number"
+            elif kind is float:
+                ok, like = _number(value), "a number"
+            else:
+                ok, like = isinstance(value, str), "a string"
+            if name in _OPTIONAL:
+                like += " or null"
+            if not ok:
+                raise ConfigError(f"GPRFormer config key {name} must be {like}, not {value!r}")
+        try:
+            return cls(**values)
+        except ParameterError as exc:
+            raise ConfigError(f"GPRFormer config: {exc}") from None
+
+
+def _whole(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+_KINDS: dict[str, type] = {
+    "samples": int,
+    "window": int,
+    "encoder": bool,
+    "width": int,
+    "layers": int,
+    "heads": int,
+    "mlp_ratio": float,
+    "dropout": float,
+    "pooling": str,
+    "alpha": float,
+    "alpha_init": float,
+    "head_hidden": int,
+    "heteroscedastic": bool,
+    "batch_size": int,
+    "optimizer": str,
+    "learning_rate": float,
+    "lr_schedule": str,
+    "lr_end_factor": float,
+    "epochs": int,
+    "loss": str,
+    "seed": int,
+}
+"""The type of each field, as ``from_dict`` checks it (a float field takes a whole number too)."""
+_OPTIONAL = ("alpha",)
+"""Fields that may be None."""
