@@ -11,9 +11,9 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, default_collate
 
-from marslgpr_data import SequenceDataset
+from marslgpr_data import MarsLGPRDataModule, SequenceDataset
 from marslgpr_data.errors import DataError, MarsLGPRError, ParameterError, UsageError
 from marslgpr_data.h5 import open_sequence
 
@@ -231,3 +231,131 @@ def test_rows_keep_only_the_windows_inside_them(h5_world: Path) -> None:
     starts = np.array([inside[i]["index"] for i in range(len(inside))])
     assert starts.size and starts.min() >= 20 and starts.max() + 10 <= rows - 20
     assert np.all(np.diff(starts) >= 3)
+
+
+class _PerItem(torch.utils.data.Dataset):
+    """A dataset without ``__getitems__``: the DataLoader fetches a batch one ``ds[i]`` at a time."""
+
+    def __init__(self, dataset: SequenceDataset) -> None:
+        self.dataset = dataset
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int) -> dict:
+        return self.dataset[i]
+
+
+def _assert_same_batch(got: dict, expected: dict) -> None:
+    assert list(got) == list(expected)  # the same keys in the same order
+    for key, value in expected.items():
+        if isinstance(value, torch.Tensor):
+            assert isinstance(got[key], torch.Tensor), key
+            assert got[key].dtype == value.dtype and got[key].shape == value.shape, key
+            torch.testing.assert_close(got[key], value, rtol=0, atol=0, equal_nan=True, msg=key)
+        else:
+            assert type(got[key]) is type(value) and got[key] == value, key
+
+
+def _index_sets(ds: SequenceDataset) -> list[list[int]]:
+    ends = [int(i) for name in ds.sequences for i in (ds.windows_of(name)[0], ds.windows_of(name)[-1])]
+    return [
+        np.random.default_rng(1).permutation(len(ds)).tolist(),  # shuffled, every window
+        ends[::-1],  # across sequences, the first and last window of each
+        [len(ds) - 1, 0, -1, -len(ds), 5, 5],  # negative and repeated indices
+        [3],
+    ]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"cache_filtered": False}, {"filters": None}, {"target": "step_displacement"}, {"window": 5, "stride": 3}],
+)
+def test_a_batch_fetched_at_once_is_the_batch_of_its_samples_one_by_one(h5_world: Path, options: dict) -> None:
+    batched, single = SequenceDataset(h5_world, **options), SequenceDataset(h5_world, **options)
+    for indices in _index_sets(batched):
+        samples = batched.__getitems__(indices)
+        one_by_one = [single[i] for i in indices]
+        assert isinstance(samples, list) and len(samples) == len(indices)
+        for sample, alone in zip(samples, one_by_one, strict=True):
+            assert sample["target"] is sample[batched.target]
+            _assert_same_batch(sample, alone)  # each sample as ds[i] gives it, types and all
+        _assert_same_batch(default_collate(samples), default_collate(one_by_one))
+    assert batched.__getitems__([]) == []
+    with pytest.raises(IndexError):
+        batched.__getitems__([0, len(batched)])
+    with pytest.raises(IndexError):
+        batched.__getitems__([-len(batched) - 1])
+
+
+def test_changing_a_batched_sample_does_not_change_the_cache(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world, split="test")
+    before = ds[1]["bscan"].clone()
+    ds.__getitems__([1, 2])[0]["bscan"].mul_(0)
+    assert torch.equal(ds.__getitems__([1])[0]["bscan"], before) and torch.equal(ds[1]["bscan"], before)
+
+
+def test_with_transforms_a_batch_falls_back_to_one_sample_at_a_time(h5_world: Path) -> None:
+    seen = []
+
+    def negate(sample: dict) -> dict:
+        seen.append(tuple(sample["bscan"].shape))
+        return {**sample, "bscan": -sample["bscan"]}
+
+    plain = SequenceDataset(h5_world, split="train")
+    ds = SequenceDataset(h5_world, split="train", transforms=negate)
+    indices = _index_sets(ds)[1]
+    batch = next(iter(DataLoader(ds, batch_size=len(indices), sampler=indices)))
+    assert seen == [(10, 200)] * len(indices)  # one sample per call, never a batch
+    expected = default_collate([plain[i] for i in indices])
+    expected["bscan"] = -expected["bscan"]
+    _assert_same_batch(batch, expected)
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+@pytest.mark.parametrize("cache_filtered", [True, False])
+def test_a_dataloader_gives_the_same_batches_as_one_fetching_sample_by_sample(
+    h5_world: Path, workers: int, cache_filtered: bool
+) -> None:
+    def batches(dataset: torch.utils.data.Dataset) -> list[dict]:
+        loader = DataLoader(
+            dataset, batch_size=48, shuffle=True, num_workers=workers, generator=torch.Generator().manual_seed(4)
+        )
+        return list(loader)
+
+    options = {"split": "train", "cache_filtered": cache_filtered}
+    got, expected = (
+        batches(SequenceDataset(h5_world, **options)),
+        batches(_PerItem(SequenceDataset(h5_world, **options))),
+    )
+    assert len(got) == len(expected) > 2 and len(got[-1]["bscan"]) < 48  # a short last batch too
+    for a, b in zip(got, expected, strict=True):
+        _assert_same_batch(a, b)
+
+
+def test_the_datamodule_loaders_give_the_batches_of_their_samples(h5_world: Path) -> None:
+    dm = MarsLGPRDataModule(h5_world, batch_size=40, val_sequences=1, num_workers=2)
+    dm.setup()
+    loaders = {"train": (dm.train, dm.train_dataloader()), "val": (dm.val, dm.val_dataloader())}
+    loaders["test"] = (dm.test, dm.test_dataloader())
+    for name, (dataset, loader) in loaders.items():
+        position = {(dataset.sequences[k], int(s)): i for i, (k, s) in enumerate(dataset._index.tolist())}
+        fresh, seen = SequenceDataset(h5_world, sequences=dataset.sequences), 0
+        for batch in loader:
+            indices = [position[key] for key in zip(batch["sequence"], batch["index"].tolist(), strict=True)]
+            _assert_same_batch(batch, default_collate([fresh[i] for i in indices]))
+            seen += len(indices)
+        assert seen == len(dataset), name
+
+
+def test_a_batch_across_a_masked_stretch_has_the_validity_of_each_window(h5_world: Path, tmp_path: Path) -> None:
+    root = tmp_path / "h5"
+    shutil.copytree(h5_world, root)
+    first = sorted(root.glob("*.h5"))[0]
+    with h5py.File(first, "r+") as f:
+        f["aligned/valid"][20:23] = False  # a stretch the reference does not cover
+    batched, single = (SequenceDataset(root, require_reference=False) for _ in range(2))
+    indices = np.random.default_rng(2).permutation(len(batched)).tolist()
+    expected = default_collate([single[i] for i in indices])
+    assert 0 < int((~expected["valid"]).sum()) < len(indices)
+    _assert_same_batch(default_collate(batched.__getitems__(indices)), expected)

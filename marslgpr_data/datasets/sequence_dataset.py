@@ -35,6 +35,21 @@ class _Arrays:
     valid: np.ndarray
 
 
+@dataclass
+class _Windows:
+    """Every window's values, one row per dataset index (filled one sequence at a time, when a
+    process first needs it), so that a batch is one fancy index per field."""
+
+    displacement: np.ndarray  # (n,) float32
+    steps: np.ndarray  # (n, window) float32
+    wheel: np.ndarray  # (n,) float32
+    stamps: np.ndarray  # (n, window) float64
+    yaw: np.ndarray  # (n, window) float32
+    valid: np.ndarray  # (n,) bool
+    bscan: np.ndarray | None  # (n, window, samples) float32, the filtered windows; None unless cache_filtered
+    loaded: np.ndarray  # (sequences,) bool: which sequences' rows are filled
+
+
 Root = str | Path | Sequence[str | Path]
 """A directory of converted sequences, one converted ``.h5`` file, or a list of such files."""
 
@@ -124,6 +139,11 @@ class SequenceDataset(Dataset):
     lazily in each process (so DataLoader workers work under fork and spawn), each sequence's
     arrays are read once, and filtered windows are cached unless ``cache_filtered=False``.
 
+    A DataLoader with a ``batch_size`` fetches a batch with ``__getitems__``: every field of the
+    batch in one gather from arrays of every window's values, which the default collate then
+    stacks into exactly the batch that ``ds[i]`` sample by sample would give. With ``transforms``
+    it falls back to ``ds[i]`` for each index, so a transform still sees one sample at a time.
+
     The index of windows is built from the files as they are at construction: when a process
     first reads a sequence's arrays, it checks (one ``fstat``) that the file is still the one
     the index came from, and raises ``DataError`` if it was converted again or replaced.
@@ -189,9 +209,10 @@ class SequenceDataset(Dataset):
         """Samples per trace, the same in every file (a file says its own: 200 on MarsLGPR, 201 on CMU-GPR)."""
         self.filters.check((self.window, self.samples))
         self._index = np.array(index, dtype=np.int64).reshape(-1, 2)
+        # The windows of sequence k are rows _bounds[k]:_bounds[k + 1] of the index (built in order).
+        self._bounds = np.searchsorted(self._index[:, 0], np.arange(len(names) + 1))
         self._arrays: dict[int, _Arrays] = {}
-        self._filtered: dict[int, np.ndarray] = {}
-        self._window_row: dict[int, dict[int, int]] = {}
+        self._windows: _Windows | None = None
 
     @staticmethod
     def _trace_length(samples: dict[int, Path]) -> int:
@@ -261,7 +282,7 @@ class SequenceDataset(Dataset):
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_arrays"], state["_filtered"], state["_window_row"] = {}, {}, {}  # each worker reads its own
+        state["_arrays"], state["_windows"] = {}, None  # each worker reads its own
         return state
 
     def _sequence(self, k: int) -> _Arrays:
@@ -270,20 +291,49 @@ class SequenceDataset(Dataset):
             arrays = self._arrays[k] = _read(self.paths[k], self._identities[k])
         return arrays
 
+    def _filled(self, k: int) -> _Windows:
+        """The per-window arrays, with the rows of sequence ``k`` filled: all of its windows at once."""
+        windows = self._windows
+        if windows is None:
+            n, w = len(self), self.window
+            windows = self._windows = _Windows(
+                displacement=np.empty(n, np.float32),
+                steps=np.empty((n, w), np.float32),
+                wheel=np.empty(n, np.float32),
+                stamps=np.empty((n, w), np.float64),
+                yaw=np.empty((n, w), np.float32),
+                valid=np.empty(n, bool),
+                bscan=np.empty((n, w, self.samples), np.float32) if self.cache_filtered else None,
+                loaded=np.zeros(len(self.sequences), bool),
+            )
+        if windows.loaded[k]:
+            return windows
+        arrays = self._sequence(k)
+        block = slice(self._bounds[k], self._bounds[k + 1])
+        starts = self._index[block, 1]
+        rows = starts[:, None] + np.arange(self.window)[None, :]
+        steps = arrays.steps[rows]
+        steps[:, 0] = 0.0
+        windows.displacement[block] = steps.sum(axis=1)
+        windows.steps[block] = steps
+        windows.wheel[block] = arrays.wheel[rows[:, -1]] - arrays.wheel[starts]
+        windows.stamps[block] = arrays.stamps[rows]
+        windows.yaw[block] = arrays.yaw[rows]
+        windows.valid[block] = arrays.valid[rows].all(axis=1)
+        if windows.bscan is not None:
+            # All of a sequence's windows in one vectorised call: far cheaper than one by one.
+            windows.bscan[block] = self.filters(arrays.traces[rows])
+        windows.loaded[k] = True
+        return windows
+
     def bscan(self, i: int) -> np.ndarray:
         """The filtered window ``i``, ``(window, 200)`` float32."""
         k, start = (int(v) for v in self._index[i])
-        traces = self._sequence(k).traces
         if not self.cache_filtered:
-            return self.filters(traces[start : start + self.window])
-        windows = self._filtered.get(k)
-        if windows is None:
-            # All of a sequence's windows in one vectorised call: far cheaper than one by one.
-            starts = self._index[self._index[:, 0] == k, 1]
-            rows = starts[:, None] + np.arange(self.window)[None, :]
-            windows = self._filtered[k] = self.filters(traces[rows])
-            self._window_row[k] = {int(s): n for n, s in enumerate(starts)}
-        return windows[self._window_row[k][start]].copy()  # a caller may change it in place
+            return self.filters(self._sequence(k).traces[start : start + self.window])
+        bscans = self._filled(k).bscan
+        assert bscans is not None
+        return bscans[i].copy()  # a caller may change it in place
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         if not -len(self) <= i < len(self):
@@ -309,6 +359,62 @@ class SequenceDataset(Dataset):
         }
         sample["target"] = sample[self.target]
         return self.transforms(sample) if self.transforms is not None else sample
+
+    def __getitems__(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        """The samples ``[self[i] for i in indices]``, gathered at once; what a DataLoader with a
+        ``batch_size`` (or a ``batch_sampler``) calls for each batch, since torch 2.1.
+
+        The DataLoader hands what this returns to its ``collate_fn``, which the default collate
+        reads as a list of samples (``batch[0]`` is the first): so it is a list of the same
+        dicts, with the same keys in the same order, dtypes and shapes, and the batch the default
+        collate makes of it is the one it would make of ``self[i]`` one by one. Each field is one
+        fancy index of the per-window arrays over the whole batch (the B-scans from the cache of
+        filtered windows; with ``cache_filtered=False``, the raw windows filtered in one call),
+        and each sample's tensors are views of those batch tensors (``unbind``), which the collate
+        copies into the batch. With ``transforms``, it falls back to ``self[i]`` for each index,
+        so that a transform still sees one sample at a time, as it would without a batch.
+        """
+        if self.transforms is not None:
+            return [self[i] for i in indices]
+        positions = np.asarray(indices)
+        if positions.size == 0:
+            return []
+        if positions.ndim != 1 or positions.dtype.kind not in "iu":
+            raise TypeError(f"indices must be a list of whole numbers, not {indices!r}")
+        n = len(self)
+        outside = (positions < -n) | (positions >= n)
+        if outside.any():
+            raise IndexError(int(positions[outside][0]))
+        positions = positions.astype(np.int64) % n
+        ks = self._index[positions, 0]
+        windows = self._windows
+        if windows is None or not windows.loaded.all():
+            for k in np.unique(ks).tolist():
+                windows = self._filled(k)
+        assert windows is not None
+        if windows.bscan is not None:
+            bscan = windows.bscan[positions]
+        else:
+            raw = np.empty((positions.size, self.window, self.samples), np.float32)
+            for k in np.unique(ks).tolist():
+                where = np.flatnonzero(ks == k)
+                rows = self._index[positions[where], 1][:, None] + np.arange(self.window)[None, :]
+                raw[where] = self._sequence(k).traces[rows]
+            bscan = self.filters(raw)
+        columns = {
+            "bscan": torch.from_numpy(bscan).unbind(0),
+            "displacement": torch.from_numpy(windows.displacement[positions]).unbind(0),
+            "step_displacement": torch.from_numpy(windows.steps[positions]).unbind(0),
+            "wheel_displacement": torch.from_numpy(windows.wheel[positions]).unbind(0),
+            "stamps": torch.from_numpy(windows.stamps[positions]).unbind(0),
+            "yaw": torch.from_numpy(windows.yaw[positions]).unbind(0),
+            "sequence": [self.sequences[k] for k in ks.tolist()],
+            "index": self._index[positions, 1].tolist(),
+            "valid": windows.valid[positions].tolist(),
+        }
+        columns["target"] = columns[self.target]
+        keys = list(columns)
+        return [dict(zip(keys, values, strict=True)) for values in zip(*columns.values(), strict=True)]
 
     def plot(self, i: int, out: str | Path | None = None, **options: Any) -> Any:
         """Sample ``i`` drawn: its B-scan against two-way time and the displacement through it
