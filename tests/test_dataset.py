@@ -359,3 +359,36 @@ def test_a_batch_across_a_masked_stretch_has_the_validity_of_each_window(h5_worl
     expected = default_collate([single[i] for i in indices])
     assert 0 < int((~expected["valid"]).sum()) < len(indices)
     _assert_same_batch(default_collate(batched.__getitems__(indices)), expected)
+
+
+def test_a_sample_changed_in_place_never_changes_the_dataset_even_unfiltered(h5_world: Path) -> None:
+    """The paper's no-filter ablation without the cache hands out the file's traces: as a copy."""
+    ds = SequenceDataset(h5_world, filters=None, cache_filtered=False)
+    before = ds[5]["bscan"].clone()
+    ds[5]["bscan"].mul_(0)
+    ds.__getitems__([4, 5])[1]["bscan"].mul_(0)
+    assert torch.equal(ds[5]["bscan"], before) and torch.equal(ds[6]["bscan"][:-1], before[1:])
+
+
+def test_changing_the_filters_or_the_cache_after_use_takes_effect(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world)
+    paper = ds[3]["bscan"].clone()
+    ds.filters = None
+    assert torch.equal(ds[3]["bscan"], SequenceDataset(h5_world, filters=None)[3]["bscan"])
+    ds.filters, ds.cache_filtered = "paper", False
+    assert torch.equal(ds[3]["bscan"], paper)
+    ds.cache_filtered = True
+    assert torch.equal(ds.__getitems__([3])[0]["bscan"], paper)
+
+
+def test_window_targets_are_the_samples_without_their_bscans(h5_world: Path) -> None:
+    ds = SequenceDataset(h5_world)
+    name = ds.sequences[1]
+    targets = ds.window_targets(name)
+    samples = [ds[int(i)] for i in ds.windows_of(name)]
+    assert targets["index"].tolist() == [s["index"] for s in samples]
+    for key in ("displacement", "wheel_displacement"):
+        np.testing.assert_array_equal(targets[key], [s[key].item() for s in samples])
+    assert targets["valid"].tolist() == [s["valid"] for s in samples]
+    with pytest.raises(ParameterError, match="sequence"):
+        ds.window_targets("nope")

@@ -34,12 +34,14 @@ class WindowPredictions:
 
 
 def _windows(ds: SequenceDataset, sequence: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(starts, reference displacement, encoder displacement) of every window of ``sequence``."""
-    samples = [ds[int(i)] for i in ds.windows_of(sequence)]
-    starts = np.array([s["index"] for s in samples], dtype=np.int64)
-    truth = np.array([float(s["displacement"]) for s in samples])
-    wheel = np.array([float(s["wheel_displacement"]) for s in samples])
-    return starts, truth, wheel
+    """(starts, reference displacement, encoder displacement) of every window of ``sequence``,
+    without filtering a B-scan."""
+    targets = ds.window_targets(sequence)
+    return (
+        targets["index"].astype(np.int64),
+        targets["displacement"].astype(np.float64),
+        targets["wheel_displacement"].astype(np.float64),
+    )
 
 
 def wheels(ds: SequenceDataset) -> list[WindowPredictions]:

@@ -110,9 +110,10 @@ class FilterChain:
         return cls.from_config(PAPER_ORDER)
 
     def __call__(self, traces: np.ndarray) -> np.ndarray:
-        """The filtered traces as float32 (the traces themselves for a chain without steps)."""
+        """The filtered traces as float32, always a new array (a chain without steps copies them:
+        a caller may change what it gets in place)."""
         if not self.steps:
-            return np.asarray(traces, dtype=np.float32)
+            return np.array(traces, dtype=np.float32, copy=True)
         out = np.asarray(traces, dtype=np.float64)
         for name, params in self.steps:
             out = FILTERS[name](out, **params)

@@ -178,7 +178,7 @@ class SequenceDataset(Dataset):
             raise ParameterError("sequences", f"must be a list of sequence names, not one name {sequences!r}")
         self.window, self.stride, max_gap_s = check_window(window, stride, max_gap_s)
         self.target = target
-        self.filters = resolve_filters(filters)
+        self.filters = filters
         self.transforms = transforms
         self.require_reference = require_reference
         self.cache_filtered = cache_filtered
@@ -291,6 +291,31 @@ class SequenceDataset(Dataset):
             arrays = self._arrays[k] = _read(self.paths[k], self._identities[k])
         return arrays
 
+    def _block(self, k: int) -> tuple[_Arrays, slice, np.ndarray, np.ndarray, np.ndarray]:
+        """Sequence ``k``'s arrays, its rows of the index, its windows' first rows, every window's
+        rows, and their steps (the first of each window zero: a window's displacement is its sum)."""
+        arrays = self._sequence(k)
+        block = slice(self._bounds[k], self._bounds[k + 1])
+        starts = self._index[block, 1]
+        rows = starts[:, None] + np.arange(self.window)[None, :]
+        steps = arrays.steps[rows]
+        steps[:, 0] = 0.0
+        return arrays, block, starts, rows, steps
+
+    def window_targets(self, sequence: str) -> dict[str, np.ndarray]:
+        """Every window of ``sequence`` without its B-scan (nothing is filtered): ``index`` (its
+        first row), ``displacement``, ``wheel_displacement`` and ``valid``, in time order: what
+        a window-level estimator is scored on, and what the wheel baselines read."""
+        if sequence not in self.sequences:
+            raise ParameterError("sequence", f"is {sequence!r}, not one of {', '.join(self.sequences)}")
+        arrays, _, starts, rows, steps = self._block(self.sequences.index(sequence))
+        return {
+            "index": starts.copy(),
+            "displacement": steps.sum(axis=1).astype(np.float32),
+            "wheel_displacement": (arrays.wheel[rows[:, -1]] - arrays.wheel[starts]).astype(np.float32),
+            "valid": arrays.valid[rows].all(axis=1),
+        }
+
     def _filled(self, k: int) -> _Windows:
         """The per-window arrays, with the rows of sequence ``k`` filled: all of its windows at once."""
         windows = self._windows
@@ -308,12 +333,7 @@ class SequenceDataset(Dataset):
             )
         if windows.loaded[k]:
             return windows
-        arrays = self._sequence(k)
-        block = slice(self._bounds[k], self._bounds[k + 1])
-        starts = self._index[block, 1]
-        rows = starts[:, None] + np.arange(self.window)[None, :]
-        steps = arrays.steps[rows]
-        steps[:, 0] = 0.0
+        arrays, block, starts, rows, steps = self._block(k)
         windows.displacement[block] = steps.sum(axis=1)
         windows.steps[block] = steps
         windows.wheel[block] = arrays.wheel[rows[:, -1]] - arrays.wheel[starts]
@@ -326,13 +346,33 @@ class SequenceDataset(Dataset):
         windows.loaded[k] = True
         return windows
 
+    @property
+    def filters(self) -> FilterChain:
+        return self._filters
+
+    @filters.setter
+    def filters(self, value: str | FilterChain | Sequence[Step] | None) -> None:
+        """Another chain: windows filtered by the old one are dropped."""
+        self._filters = resolve_filters(value)
+        if getattr(self, "samples", None):
+            self._filters.check((self.window, self.samples))
+        self._windows = None
+
+    @property
+    def cache_filtered(self) -> bool:
+        return self._cache_filtered
+
+    @cache_filtered.setter
+    def cache_filtered(self, value: bool) -> None:
+        self._cache_filtered = bool(value)
+        self._windows = None
+
     def bscan(self, i: int) -> np.ndarray:
-        """The filtered window ``i``, ``(window, 200)`` float32."""
+        """The filtered window ``i``, ``(window, samples)`` float32, a new array each call."""
         k, start = (int(v) for v in self._index[i])
-        if not self.cache_filtered:
+        bscans = self._filled(k).bscan if self.cache_filtered else None
+        if bscans is None:
             return self.filters(self._sequence(k).traces[start : start + self.window])
-        bscans = self._filled(k).bscan
-        assert bscans is not None
         return bscans[i].copy()  # a caller may change it in place
 
     def __getitem__(self, i: int) -> dict[str, Any]:
