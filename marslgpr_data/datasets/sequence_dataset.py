@@ -47,7 +47,8 @@ class _Windows:
     yaw: np.ndarray  # (n, window) float32
     valid: np.ndarray  # (n,) bool
     bscan: np.ndarray | None  # (n, window, samples) float32, the filtered windows; None unless cache_filtered
-    loaded: np.ndarray  # (sequences,) bool: which sequences' rows are filled
+    loaded: np.ndarray  # (sequences,) bool: which sequences' rows are filled (all but the B-scans)
+    filtered: np.ndarray  # (sequences,) bool: which sequences' B-scans are filled
 
 
 Root = str | Path | Sequence[str | Path]
@@ -291,36 +292,27 @@ class SequenceDataset(Dataset):
             arrays = self._arrays[k] = _read(self.paths[k], self._identities[k])
         return arrays
 
-    def _block(self, k: int) -> tuple[_Arrays, slice, np.ndarray, np.ndarray, np.ndarray]:
-        """Sequence ``k``'s arrays, its rows of the index, its windows' first rows, every window's
-        rows, and their steps (the first of each window zero: a window's displacement is its sum)."""
-        arrays = self._sequence(k)
-        block = slice(self._bounds[k], self._bounds[k + 1])
-        starts = self._index[block, 1]
-        rows = starts[:, None] + np.arange(self.window)[None, :]
-        steps = arrays.steps[rows]
-        steps[:, 0] = 0.0
-        return arrays, block, starts, rows, steps
-
     def window_targets(self, sequence: str) -> dict[str, np.ndarray]:
         """Every window of ``sequence`` without its B-scan (nothing is filtered): ``index`` (its
         first row), ``displacement``, ``wheel_displacement`` and ``valid``, in time order: what
         a window-level estimator is scored on, and what the wheel baselines read."""
         if sequence not in self.sequences:
             raise ParameterError("sequence", f"is {sequence!r}, not one of {', '.join(self.sequences)}")
-        arrays, _, starts, rows, steps = self._block(self.sequences.index(sequence))
+        k = self.sequences.index(sequence)
+        windows, block = self._filled(k, bscans=False), slice(self._bounds[k], self._bounds[k + 1])
         return {
-            "index": starts.copy(),
-            "displacement": steps.sum(axis=1).astype(np.float32),
-            "wheel_displacement": (arrays.wheel[rows[:, -1]] - arrays.wheel[starts]).astype(np.float32),
-            "valid": arrays.valid[rows].all(axis=1),
+            "index": self._index[block, 1].copy(),
+            "displacement": windows.displacement[block].copy(),
+            "wheel_displacement": windows.wheel[block].copy(),
+            "valid": windows.valid[block].copy(),
         }
 
-    def _filled(self, k: int) -> _Windows:
-        """The per-window arrays, with the rows of sequence ``k`` filled: all of its windows at once."""
+    def _filled(self, k: int, bscans: bool = True) -> _Windows:
+        """The per-window arrays, with the rows of sequence ``k`` filled: all of its windows at
+        once (and, with ``bscans`` and the cache on, their filtered B-scans)."""
         windows = self._windows
         if windows is None:
-            n, w = len(self), self.window
+            n, w, m = len(self), self.window, len(self.sequences)
             windows = self._windows = _Windows(
                 displacement=np.empty(n, np.float32),
                 steps=np.empty((n, w), np.float32),
@@ -329,21 +321,30 @@ class SequenceDataset(Dataset):
                 yaw=np.empty((n, w), np.float32),
                 valid=np.empty(n, bool),
                 bscan=np.empty((n, w, self.samples), np.float32) if self.cache_filtered else None,
-                loaded=np.zeros(len(self.sequences), bool),
+                loaded=np.zeros(m, bool),
+                filtered=np.zeros(m, bool),
             )
-        if windows.loaded[k]:
+        todo_bscans = bscans and windows.bscan is not None and not windows.filtered[k]
+        if windows.loaded[k] and not todo_bscans:
             return windows
-        arrays, block, starts, rows, steps = self._block(k)
-        windows.displacement[block] = steps.sum(axis=1)
-        windows.steps[block] = steps
-        windows.wheel[block] = arrays.wheel[rows[:, -1]] - arrays.wheel[starts]
-        windows.stamps[block] = arrays.stamps[rows]
-        windows.yaw[block] = arrays.yaw[rows]
-        windows.valid[block] = arrays.valid[rows].all(axis=1)
-        if windows.bscan is not None:
+        block = slice(self._bounds[k], self._bounds[k + 1])
+        rows = self._index[block, 1][:, None] + np.arange(self.window)[None, :]
+        if not windows.loaded[k]:
+            arrays = self._sequence(k)
+            steps = arrays.steps[rows]
+            steps[:, 0] = 0.0  # a window's displacement is the sum of its steps after the first trace
+            windows.displacement[block] = steps.sum(axis=1)
+            windows.steps[block] = steps
+            windows.wheel[block] = arrays.wheel[rows[:, -1]] - arrays.wheel[rows[:, 0]]
+            windows.stamps[block] = arrays.stamps[rows]
+            windows.yaw[block] = arrays.yaw[rows]
+            windows.valid[block] = arrays.valid[rows].all(axis=1)
+            windows.loaded[k] = True
+        if todo_bscans:
+            assert windows.bscan is not None
             # All of a sequence's windows in one vectorised call: far cheaper than one by one.
-            windows.bscan[block] = self.filters(arrays.traces[rows])
-        windows.loaded[k] = True
+            windows.bscan[block] = self.filters(self._sequence(k).traces[rows])
+            windows.filtered[k] = True
         return windows
 
     @property
@@ -380,22 +381,17 @@ class SequenceDataset(Dataset):
             raise IndexError(i)
         i = int(i) % len(self)
         k, start = (int(v) for v in self._index[i])
-        arrays = self._sequence(k)
-        rows = slice(start, start + self.window)
-        steps = arrays.steps[rows].copy()
-        steps[0] = 0.0
-        valid = bool(arrays.valid[rows].all())
-        wheel = arrays.wheel[rows]
+        windows = self._filled(k, bscans=False)  # the B-scan comes from bscan(), cached or not
         sample = {
             "bscan": torch.from_numpy(self.bscan(i)),
-            "displacement": torch.tensor(float(steps.sum()), dtype=torch.float32),
-            "step_displacement": torch.from_numpy(steps.astype(np.float32)),
-            "wheel_displacement": torch.tensor(float(wheel[-1] - wheel[0]), dtype=torch.float32),
-            "stamps": torch.from_numpy(arrays.stamps[rows].copy()),
-            "yaw": torch.from_numpy(arrays.yaw[rows].astype(np.float32)),
+            "displacement": torch.tensor(float(windows.displacement[i]), dtype=torch.float32),
+            "step_displacement": torch.from_numpy(windows.steps[i].copy()),  # copies: a caller may change them
+            "wheel_displacement": torch.tensor(float(windows.wheel[i]), dtype=torch.float32),
+            "stamps": torch.from_numpy(windows.stamps[i].copy()),
+            "yaw": torch.from_numpy(windows.yaw[i].copy()),
             "sequence": self.sequences[k],
             "index": start,
-            "valid": valid,
+            "valid": bool(windows.valid[i]),
         }
         sample["target"] = sample[self.target]
         return self.transforms(sample) if self.transforms is not None else sample
@@ -427,11 +423,8 @@ class SequenceDataset(Dataset):
             raise IndexError(int(positions[outside][0]))
         positions = positions.astype(np.int64) % n
         ks = self._index[positions, 0]
-        windows = self._windows
-        if windows is None or not windows.loaded.all():
-            for k in np.unique(ks).tolist():
-                windows = self._filled(k)
-        assert windows is not None
+        for k in np.unique(ks).tolist():
+            windows = self._filled(k)
         if windows.bscan is not None:
             bscan = windows.bscan[positions]
         else:
