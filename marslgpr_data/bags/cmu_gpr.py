@@ -302,10 +302,15 @@ def _row_layout(stream: str, width: int) -> str:
     return f"a row has {width} ({', '.join(COLUMNS[stream])})"
 
 
+def _short(text: str) -> str:
+    """A cell's text as a message shows it: stripped, at most 40 characters."""
+    text = text.strip()
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _cell(body: bytes, row: int, column: int) -> str:
     """The text of one cell (0-based row of the body, 0-based column), for a message."""
-    text = body.split(b"\n", row + 1)[row].decode("utf-8", errors="replace").split(",")[column].strip()
-    return text if len(text) <= 40 else text[:37] + "..."
+    return _short(body.split(b"\n", row + 1)[row].decode("utf-8", errors="replace").split(",")[column])
 
 
 def _first_bad_line(where: str, body: bytes, stream: str, width: int, exc: Exception) -> DataError:
@@ -321,8 +326,7 @@ def _first_bad_line(where: str, body: bytes, stream: str, width: int, exc: Excep
             return _damaged(where, number, f"has {len(cells)} cells, {few}: {_row_layout(stream, width)}")
         for column, cell in enumerate(cells, start=1):
             if not _NUMBER.match(cell):
-                shown = cell.strip() if len(cell.strip()) <= 40 else cell.strip()[:37] + "..."
-                return _damaged(where, number, f"column {column}: {shown!r} is not a number")
+                return _damaged(where, number, f"column {column}: {_short(cell)!r} is not a number")
     return DataError(
         f"{where}: pandas cannot read it ({exc}); check its rows and cells, or download the sequence again"
     )
