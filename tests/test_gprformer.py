@@ -10,8 +10,8 @@ import pytest
 import torch
 from torch import nn
 
+from marslgpr_data.baselines.config import field_kinds
 from marslgpr_data.baselines.gprformer import GPRFormer, GPRFormerConfig, SequencePool, parameter_count
-from marslgpr_data.baselines.gprformer.config import _KINDS
 from marslgpr_data.errors import ConfigError, ParameterError
 
 
@@ -357,7 +357,10 @@ def test_the_defaults_are_the_papers() -> None:
 
 
 def test_every_field_has_a_checked_kind() -> None:
-    assert set(_KINDS) == {f.name for f in dataclasses.fields(GPRFormerConfig)}
+    kinds = field_kinds(GPRFormerConfig)
+    assert set(kinds) == {f.name for f in dataclasses.fields(GPRFormerConfig)}
+    assert kinds["alpha"] == (float, True) and kinds["pooling"] == (str, False) and kinds["encoder"] == (bool, False)
+    assert kinds["layers"] == (int, False) and kinds["filters"] == (str, True) and kinds["direction"] == (str, False)
 
 
 @pytest.mark.parametrize(

@@ -7,32 +7,31 @@ paper gives no value the choice is marked *not in the paper* and explained in do
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import ClassVar, Literal
 
-from ...errors import ConfigError, ParameterError
+from ...errors import ParameterError
+from ..config import TrainingConfig, _number, _whole
 
 Pooling = Literal["dual", "mean"]
 POOLINGS: tuple[str, ...] = ("dual", "mean")
-OPTIMIZERS: tuple[str, ...] = ("adam",)
-LR_SCHEDULES: tuple[str, ...] = ("linear", "constant")
-LOSSES: tuple[str, ...] = ("mse", "gaussian_nll")
 
 
 @dataclass(frozen=True)
-class GPRFormerConfig:
+class GPRFormerConfig(TrainingConfig):
     """The GPRFormer model and its training, defaults from the MarsLGPR paper.
 
     Each ablation of the paper's Table V is one switch here: ``encoder=False`` (no linear
     encoder), ``dropout=0.0`` (no dropout), ``pooling="mean"`` (no sequence pooling),
     ``layers=1, heads=1`` (one layer, one head), ``alpha=0.7`` (alpha frozen, Fig. 7) and
-    ``window`` (the k of Fig. 6). The B-scan-filter ablation is not a model switch: it is the
-    dataset's ``SequenceDataset(..., filters=None)``.
+    ``window`` (the k of Fig. 6), and the B-scan-filter ablation is the training's
+    ``filters=None``. The training's fields are ``TrainingConfig``'s.
 
     ``samples`` and ``window`` must match the data (``SequenceDataset.samples`` and
     ``.window``): 200 samples a trace on MarsLGPR, 201 on CMU-GPR.
     """
+
+    NAME: ClassVar[str] = "GPRFormer"
 
     # --- the input
     samples: int = 200
@@ -69,26 +68,15 @@ class GPRFormerConfig:
     """Also predict the log-variance of the displacement: ``forward`` returns ``(mean, log_var)``
     (*not in the paper*, which predicts the displacement alone); trained with ``gaussian_nll``."""
 
-    # --- the training
-    batch_size: int = 128
-    optimizer: str = "adam"
+    # --- its training (the rest is TrainingConfig's)
+    epochs: int = 100
+    """*Not in the paper* for GPRFormer (its Wick.* ran 250 epochs on CMU-GPR, 60 on MarsLGPR)."""
     learning_rate: float = 1e-4
     """*Not in the paper* for GPRFormer: 1e-4, the rate it gives for its other learned baseline
     (Wick.*), trained the same way (Adam, MSE)."""
-    lr_schedule: str = "linear"
-    """``"linear"``: from ``learning_rate`` down to ``learning_rate * lr_end_factor`` over the
-    epochs (the paper's linear scheduler, "for better fine-tuning later in the training");
-    ``"constant"``."""
-    lr_end_factor: float = 0.01
-    """Where the linear schedule ends, as a fraction of ``learning_rate`` (*not in the paper*)."""
-    epochs: int = 100
-    """*Not in the paper* for GPRFormer (its Wick.* ran 250 epochs on CMU-GPR, 60 on MarsLGPR)."""
-    loss: str = "mse"
-    """``"mse"`` (the paper's), or ``"gaussian_nll"`` for a heteroscedastic model (and only then)."""
-    seed: int = 0
-    """Seeds the weights' initialization and the training's shuffling."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("encoder", "heteroscedastic"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, f"must be True or False, not {getattr(self, name)!r}")
@@ -99,17 +87,13 @@ class GPRFormerConfig:
             ("layers", 1),
             ("heads", 1),
             ("head_hidden", 1),
-            ("batch_size", 1),
-            ("epochs", 1),
         ):
             value = getattr(self, name)
             if not _whole(value):
                 raise ParameterError(name, f"must be a whole number, not {value!r}")
             if value < least:
                 raise ParameterError(name, f"must be at least {least}, not {value}")
-        if not _whole(self.seed):
-            raise ParameterError("seed", f"must be a whole number, not {self.seed!r}")
-        for name in ("mlp_ratio", "dropout", "alpha_init", "learning_rate", "lr_end_factor"):
+        for name in ("mlp_ratio", "dropout", "alpha_init"):
             value = getattr(self, name)
             if not _number(value) or not math.isfinite(value):
                 raise ParameterError(name, f"must be a finite number, not {value!r}")
@@ -141,20 +125,15 @@ class GPRFormerConfig:
                 )
         if not 0 <= self.alpha_init <= 1:
             raise ParameterError("alpha_init", f"must be in [0, 1], not {self.alpha_init:g}")
-        if self.optimizer not in OPTIMIZERS:
-            raise ParameterError("optimizer", f"must be one of {', '.join(OPTIMIZERS)}, not {self.optimizer!r}")
-        if not self.learning_rate > 0:
-            raise ParameterError("learning_rate", f"must be positive, not {self.learning_rate:g}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ParameterError("lr_schedule", f"must be one of {', '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
-        if not 0 <= self.lr_end_factor <= 1:
-            raise ParameterError("lr_end_factor", f"must be in [0, 1], not {self.lr_end_factor:g}")
-        if self.loss not in LOSSES:
-            raise ParameterError("loss", f"must be one of {', '.join(LOSSES)}, not {self.loss!r}")
         wanted = "gaussian_nll" if self.heteroscedastic else "mse"
         if self.loss != wanted:
             why = "a heteroscedastic model" if self.heteroscedastic else "a model without a variance output"
             raise ParameterError("loss", f"must be {wanted!r} for {why}, not {self.loss!r}")
+
+    @property
+    def span(self) -> int:
+        """Steps the prediction covers: from the window's first trace to its last, ``window - 1``."""
+        return self.window - 1
 
     @property
     def token_width(self) -> int:
@@ -170,75 +149,3 @@ class GPRFormerConfig:
     def alpha_learned(self) -> bool:
         """Whether alpha is a trained parameter (dual pooling, ``alpha`` None)."""
         return self.pooling == "dual" and self.alpha is None
-
-    def to_dict(self) -> dict[str, Any]:
-        """Every field by name, plain values (what ``from_dict`` reads back)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> GPRFormerConfig:
-        """The config ``to_dict`` (or a TOML/JSON table of the same keys) describes; unknown keys
-        and values of the wrong type are refused (``ConfigError`` naming the key), missing keys
-        take the defaults, impossible values are refused as ``ConfigError`` too."""
-        if not isinstance(values, Mapping):
-            raise ConfigError(f"GPRFormer config must be a table of names and values, not {values!r}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in set(values) - known)
-        if unknown:
-            raise ConfigError(f"unknown GPRFormer config keys {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        for name, value in values.items():
-            kind = _KINDS[name]
-            if value is None and name in _OPTIONAL:
-                continue
-            if kind is bool:
-                ok, like = isinstance(value, bool), "true or false"
-            elif kind is int:
-                ok, like = _whole(value), "a whole number"
-            elif kind is float:
-                ok, like = _number(value), "a number"
-            else:
-                ok, like = isinstance(value, str), "a string"
-            if name in _OPTIONAL:
-                like += " or null"
-            if not ok:
-                raise ConfigError(f"GPRFormer config key {name} must be {like}, not {value!r}")
-        try:
-            return cls(**values)
-        except ParameterError as exc:
-            raise ConfigError(f"GPRFormer config: {exc}") from None
-
-
-def _whole(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-_KINDS: dict[str, type] = {
-    "samples": int,
-    "window": int,
-    "encoder": bool,
-    "width": int,
-    "layers": int,
-    "heads": int,
-    "mlp_ratio": float,
-    "dropout": float,
-    "pooling": str,
-    "alpha": float,
-    "alpha_init": float,
-    "head_hidden": int,
-    "heteroscedastic": bool,
-    "batch_size": int,
-    "optimizer": str,
-    "learning_rate": float,
-    "lr_schedule": str,
-    "lr_end_factor": float,
-    "epochs": int,
-    "loss": str,
-    "seed": int,
-}
-"""The type of each field, as ``from_dict`` checks it (a float field takes a whole number too)."""
-_OPTIONAL = ("alpha",)
-"""Fields that may be None."""
