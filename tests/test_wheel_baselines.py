@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from marslgpr_data import SequenceDataset
-from marslgpr_data.baselines.wheels import WindowPredictions, calibrated, oracle, score, slip_factors, wheels
+from marslgpr_data.baselines.predictions import WindowPredictions
+from marslgpr_data.baselines.wheels import calibrated, oracle, score, slip_factors, wheels
 from marslgpr_data.catalogue import load_manifest
 from marslgpr_data.convert import convert
 from marslgpr_data.errors import DataError, ParameterError

@@ -1,16 +1,18 @@
-"""The rows of the paper's table that need no model: wheel encoders, calibrated wheels, the oracle.
+"""The rows of the paper's table that need no model: wheel encoders, calibrated wheels, the
+mean predictor, the oracle.
 
 Each gives, for every window of a ``SequenceDataset``, a displacement over the window, and goes
 through the same overlap-add as a model's predictions (``metrics``): the fair comparison,
 since under the paper's metric a window-level estimator has a floor that per-step encoders do
 not. ``oracle`` is the true window displacement through the overlap-add: that floor itself.
-``calibrated`` divides the encoders by a slip factor per site learned on the training split.
+``calibrated`` divides the encoders by a slip factor per site learned on the training split;
+``mean_predictor`` predicts the mean training window displacement for every window (what a
+model that learned nothing from the B-scans scores).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,19 +20,7 @@ from ..datasets import SequenceDataset
 from ..errors import DataError, ParameterError
 from ..h5 import open_sequence
 from ..metrics import DisplacementMetric, DisplacementResult
-
-
-@dataclass(frozen=True, eq=False)
-class WindowPredictions:
-    """One sequence's predictions, one per window: what any model hands to the metrics."""
-
-    sequence: str
-    starts: np.ndarray
-    """The first row of each window in the sequence's file (``SequenceDataset``'s ``index``)."""
-    prediction: np.ndarray
-    """Metres over the window."""
-    span: int
-    """Steps a window spans (a window of k traces: k - 1)."""
+from .predictions import WindowPredictions
 
 
 def _windows(ds: SequenceDataset, sequence: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -52,6 +42,16 @@ def wheels(ds: SequenceDataset) -> list[WindowPredictions]:
 def oracle(ds: SequenceDataset) -> list[WindowPredictions]:
     """The reference's own window displacement: the best any window-level estimator can score."""
     return [WindowPredictions(n, s, t, ds.window - 1) for n, (s, t, _) in _each(ds)]
+
+
+def mean_predictor(train: SequenceDataset, ds: SequenceDataset) -> list[WindowPredictions]:
+    """The mean window displacement of ``train`` (the reference's), predicted for every window of ``ds``."""
+    truths = [t[np.isfinite(t)] for _, (_, t, _) in _each(train)]
+    values = np.concatenate(truths) if truths else np.empty(0)
+    if not values.size:
+        raise DataError("the training windows hold no reference displacement to take a mean of")
+    mean = float(values.mean())
+    return [WindowPredictions(n, s, np.full(s.size, mean), ds.window - 1) for n, (s, _, _) in _each(ds)]
 
 
 def _each(ds: SequenceDataset) -> list[tuple[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
