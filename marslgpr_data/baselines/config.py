@@ -46,7 +46,11 @@ class TrainingConfig:
     weight_decay: float = 0.0
     """Adam's L2 weight decay (*not in the paper*: 0)."""
     epochs: int = 100
+    heteroscedastic: bool = False
+    """The model also predicts the log-variance of the displacement (``forward`` returns
+    ``(mean, log_var)``), trained with ``loss="gaussian_nll"`` (*not in the paper*, its future work)."""
     loss: str = "mse"
+    """``"mse"`` (the paper's), or ``"gaussian_nll"`` for a heteroscedastic model (and only then)."""
     seed: int = 0
     """Seeds the weights' initialization, the validation draw and the training's shuffling."""
     filters: str | None = "paper"
@@ -101,8 +105,14 @@ class TrainingConfig:
             raise ParameterError("lr_schedule", f"must be one of {', '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
         if not 0 <= self.lr_end_factor <= 1:
             raise ParameterError("lr_end_factor", f"must be in [0, 1], not {self.lr_end_factor:g}")
+        if not isinstance(self.heteroscedastic, bool):
+            raise ParameterError("heteroscedastic", f"must be True or False, not {self.heteroscedastic!r}")
         if self.loss not in LOSSES:
             raise ParameterError("loss", f"must be one of {', '.join(LOSSES)}, not {self.loss!r}")
+        wanted = "gaussian_nll" if self.heteroscedastic else "mse"
+        if self.loss != wanted:
+            why = "a heteroscedastic model" if self.heteroscedastic else "a model without a variance output"
+            raise ParameterError("loss", f"must be {wanted!r} for {why}, not {self.loss!r}")
         if self.direction not in DIRECTIONS:
             raise ParameterError("direction", f"must be one of {', '.join(DIRECTIONS)}, not {self.direction!r}")
         if self.filters is not None and not isinstance(self.filters, str):

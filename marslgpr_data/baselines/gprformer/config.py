@@ -64,9 +64,6 @@ class GPRFormerConfig(TrainingConfig):
     learned alpha ends at 0.701)."""
     head_hidden: int = 128
     """Hidden width of the two-layer regression head (*not in the paper*)."""
-    heteroscedastic: bool = False
-    """Also predict the log-variance of the displacement: ``forward`` returns ``(mean, log_var)``
-    (*not in the paper*, which predicts the displacement alone); trained with ``gaussian_nll``."""
 
     # --- its training (the rest is TrainingConfig's)
     epochs: int = 100
@@ -77,9 +74,8 @@ class GPRFormerConfig(TrainingConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("encoder", "heteroscedastic"):
-            if not isinstance(getattr(self, name), bool):
-                raise ParameterError(name, f"must be True or False, not {getattr(self, name)!r}")
+        if not isinstance(self.encoder, bool):
+            raise ParameterError("encoder", f"must be True or False, not {self.encoder!r}")
         for name, least in (
             ("samples", 1),
             ("window", 2),
@@ -125,10 +121,6 @@ class GPRFormerConfig(TrainingConfig):
                 )
         if not 0 <= self.alpha_init <= 1:
             raise ParameterError("alpha_init", f"must be in [0, 1], not {self.alpha_init:g}")
-        wanted = "gaussian_nll" if self.heteroscedastic else "mse"
-        if self.loss != wanted:
-            why = "a heteroscedastic model" if self.heteroscedastic else "a model without a variance output"
-            raise ParameterError("loss", f"must be {wanted!r} for {why}, not {self.loss!r}")
 
     @property
     def span(self) -> int:
