@@ -1,0 +1,312 @@
+"""One training loop for every displacement model: ``train`` a baseline into a run directory.
+
+It uses only the public API a user's own model would (``MarsLGPRDataModule`` for the splits,
+``SequenceDataset`` for the windows). Every epoch ends in a checkpoint; ``resume=True``
+continues a stopped run from its last one and gives, on the CPU, bit for bit the weights an
+uninterrupted run would: each epoch's shuffling, dropout and augmentations are seeded from the
+config's seed and the epoch's number, never from what ran before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+from torch.utils.data import DataLoader
+
+from .. import interrupt
+from ..datasets import MarsLGPRDataModule, SequenceDataset
+from ..datasets.sequence_dataset import Root
+from ..errors import DataError, ParameterError, UsageError
+from .config import TrainingConfig
+from .models import ModelKind, model_kind
+from .runs import EpochRecord, Run, create_run, open_run
+
+CACHE_LIMIT_BYTES = 2 << 30
+"""Filtered windows are cached (``SequenceDataset(cache_filtered=True)``) while the training
+windows fit in this much memory; beyond, each batch is filtered as it is drawn (Wick.*'s windows
+of 202 traces)."""
+
+
+@dataclass(frozen=True)
+class StepProgress:
+    """What a progress display shows after each training step."""
+
+    epoch: int
+    epochs: int
+    step: int
+    steps: int
+    loss: float
+    """Mean training loss of the epoch so far."""
+    learning_rate: float
+    windows_per_s: float
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto``: CUDA when there is a GPU, else the CPU; or ``cpu``, ``cuda``, ``cuda:N``."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        chosen = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ParameterError("device", f"must be auto, cpu or cuda, not {device!r}") from None
+    if chosen.type == "cuda" and not torch.cuda.is_available():
+        raise ParameterError("device", "is cuda, but torch sees no GPU here; use --device auto or cpu")
+    if chosen.type not in ("cpu", "cuda"):
+        raise ParameterError("device", f"must be auto, cpu or cuda, not {device!r}")
+    return chosen
+
+
+def epoch_seed(seed: int, epoch: int) -> int:
+    """The seed of epoch ``epoch``'s randomness (shuffling, dropout, augmentations)."""
+    return (seed * 1_000_003 + epoch) % (1 << 63)
+
+
+def window_target(step_displacement: Tensor, span: int, direction: str) -> Tensor:
+    """The displacement over the last ``span`` steps of each window, from ``step_displacement``
+    ``(batch, window)`` (entry 0 is 0, entry j the step to trace j); its size with
+    ``direction="magnitude"``."""
+    target = step_displacement[:, -span:].sum(dim=-1)
+    return target.abs() if direction == "magnitude" else target
+
+
+def augment(bscan: Tensor, steps: Tensor, config: TrainingConfig, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """Physically honest augmentations of a training batch (each off at 0), on the batch's device:
+    windows reversed in time with their steps (the same ground driven backwards), white noise and
+    a gain relative to each window, and a shift along two-way time (time-zero jitter)."""
+    n, _, samples = bscan.shape
+    device = bscan.device
+
+    def draw(*shape: int) -> Tensor:
+        return torch.randn(*shape, generator=generator).to(device)
+
+    if config.augment_reverse > 0:
+        flip = (torch.rand(n, generator=generator) < config.augment_reverse).to(device)
+        # Driven backwards, the trace order reverses and so do the steps between them, negated:
+        # step j of the reversed window is minus step (window - j) of the original.
+        reversed_steps = torch.cat([torch.zeros_like(steps[:, :1]), -steps[:, 1:].flip(1)], dim=1)
+        bscan = torch.where(flip[:, None, None], bscan.flip(1), bscan)
+        steps = torch.where(flip[:, None], reversed_steps, steps)
+    if config.augment_gain > 0:
+        bscan = bscan * torch.exp(draw(n, 1, 1) * config.augment_gain)
+    if config.augment_noise > 0:
+        scale = bscan.std(dim=(1, 2), keepdim=True)
+        bscan = bscan + draw(*bscan.shape) * scale * config.augment_noise
+    if config.augment_shift > 0:
+        shift = torch.randint(-config.augment_shift, config.augment_shift + 1, (n, 1, 1), generator=generator)
+        where = (torch.arange(samples)[None, None, :] - shift).clamp(0, samples - 1).to(device)
+        bscan = torch.gather(bscan, 2, where.expand_as(bscan))
+    return bscan, steps
+
+
+def loss_of(model: nn.Module, bscan: Tensor, target: Tensor) -> Tensor:
+    """The config's loss: MSE, or the Gaussian negative log-likelihood of a heteroscedastic model."""
+    out = model(bscan)
+    if isinstance(out, tuple):
+        mean, log_var = out
+        return F.gaussian_nll_loss(mean, target, log_var.exp(), full=True)
+    return F.mse_loss(out, target)
+
+
+def train(
+    data: Root,
+    out: str | Path,
+    model: str | ModelKind = "gprformer",
+    config: TrainingConfig | None = None,
+    *,
+    device: str = "auto",
+    resume: bool = False,
+    keep_checkpoints: int | None = 2,
+    num_workers: int = 0,
+    on_step: Callable[[StepProgress], None] | None = None,
+    on_epoch: Callable[[EpochRecord], None] | None = None,
+) -> Run:
+    """Train ``model`` (a baseline's name) on the train split of the converted sequences ``data``
+    into the run directory ``out``, and return the run.
+
+    ``config`` defaults to the model's (the paper's); its ``samples`` is taken from the data.
+    Validation sequences are held out of the train split by ``config.val_sequences`` (seeded).
+    With ``resume``, ``out`` must hold a run of the same model (and, when given, the same config):
+    training goes on after its last checkpoint. ``keep_checkpoints`` is how many of the last
+    epochs' checkpoints stay on disk (None: all).
+    """
+    kind = model if isinstance(model, ModelKind) else model_kind(model)
+    out = Path(out)
+    chosen = resolve_device(device)
+    if keep_checkpoints is not None and keep_checkpoints < 1:
+        raise ParameterError("keep_checkpoints", f"must be at least 1 (or None: all), not {keep_checkpoints}")
+    if resume:
+        run = open_run(out)
+        if run.kind.name != kind.name:
+            raise UsageError(f"{out}: holds a {run.kind.title} run, not {kind.title}; give the run's model")
+        if config is not None:
+            given, had = dataclasses.replace(config, samples=run.config.samples).to_dict(), run.config.to_dict()
+            changed = [f"{k}={had[k]!r} (not {given[k]!r})" for k in had if given[k] != had[k]]
+            if changed:
+                raise UsageError(
+                    f"{out}: was trained with {', '.join(changed)}; a resumed run keeps its config "
+                    "(the schedule depends on it): resume without changing it, or start a new run"
+                )
+        config = run.config
+    else:
+        config = kind.configure() if config is None else config
+        if not isinstance(config, kind.config_class):
+            raise ParameterError("config", f"must be a {kind.config_class.__name__}, not {type(config).__name__}")
+
+    dm = MarsLGPRDataModule(
+        data,
+        batch_size=config.batch_size,
+        window=config.window,
+        val_sequences=config.val_sequences,
+        seed=config.seed,
+        filters=config.filters,
+        num_workers=num_workers,
+    )
+    dm.setup("fit")
+    train_ds, val_ds = dm.train, dm.val
+    assert train_ds is not None
+    if not len(train_ds):
+        raise DataError(f"{data}: the training sequences hold no window of {config.window} traces")
+    for ds in (train_ds, val_ds):
+        if ds is not None and len(ds) * config.window * ds.samples * 4 > CACHE_LIMIT_BYTES:
+            ds.cache_filtered = False
+    if not resume:
+        config = dataclasses.replace(config, samples=train_ds.samples)
+        files = [(n, p, "train") for n, p in zip(train_ds.sequences, train_ds.paths, strict=True)]
+        if val_ds is not None:
+            files += [(n, p, "val") for n, p in zip(val_ds.sequences, val_ds.paths, strict=True)]
+        run = create_run(out, kind, config, files, str(chosen), str(data))
+    elif run.config.samples != train_ds.samples:
+        raise DataError(f"{data}: traces of {train_ds.samples} samples; the run was trained on {run.config.samples}")
+
+    net = kind.build(config).to(chosen)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    steps_per_epoch = math.ceil(len(train_ds) / config.batch_size)
+    total_steps = steps_per_epoch * config.epochs
+    end = config.lr_end_factor if config.lr_schedule == "linear" else 1.0
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: 1.0 - (1.0 - end) * min(step, total_steps) / total_steps
+    )
+    first = run.last_epoch() + 1
+    if first > 1:
+        state = run.load_checkpoint()
+        net.load_state_dict(state["model_state"])
+        optimizer.load_state_dict(state["optimizer"])
+        schedule.load_state_dict(state["schedule"])
+        run.history = [EpochRecord(**record) for record in state["history"]]
+
+    for epoch in range(first, config.epochs + 1):
+        record = _epoch(net, train_ds, val_ds, config, optimizer, schedule, epoch, chosen, num_workers, on_step)
+        run.history.append(record)
+        state = {
+            "model_state": net.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "schedule": schedule.state_dict(),
+            "history": [dataclasses.asdict(r) for r in run.history],
+        }
+        run.save_checkpoint(epoch, state, keep_checkpoints)
+        if on_epoch is not None:
+            on_epoch(record)
+    return run
+
+
+def _loader(ds: SequenceDataset, batch_size: int, shuffle: bool, seed: int, workers: int) -> DataLoader:
+    generator = torch.Generator().manual_seed(seed) if shuffle else None
+    return DataLoader(ds, batch_size=batch_size, shuffle=shuffle, generator=generator, num_workers=workers)
+
+
+def _epoch(
+    net: nn.Module,
+    train_ds: SequenceDataset,
+    val_ds: SequenceDataset | None,
+    config: TrainingConfig,
+    optimizer: torch.optim.Optimizer,
+    schedule: torch.optim.lr_scheduler.LRScheduler,
+    epoch: int,
+    device: torch.device,
+    workers: int,
+    on_step: Callable[[StepProgress], None] | None,
+) -> EpochRecord:
+    seed = epoch_seed(config.seed, epoch)
+    torch.manual_seed(seed)  # dropout
+    augmentations = torch.Generator().manual_seed(seed + 1)
+    loader = _loader(train_ds, config.batch_size, True, seed, workers)
+    net.train()
+    span = net.config.span
+    sync = torch.cuda.synchronize if device.type == "cuda" else lambda: None
+    started = time.perf_counter()
+    data_s = forward_s = backward_s = 0.0
+    total, windows = 0.0, 0
+    batches = iter(loader)
+    for step in range(1, len(loader) + 1):
+        t0 = time.perf_counter()
+        batch = next(batches)
+        bscan = batch["bscan"].to(device, non_blocking=True)
+        steps = batch["step_displacement"].to(device, non_blocking=True)
+        bscan, steps = augment(bscan, steps, config, augmentations)
+        target = window_target(steps, span, config.direction)
+        sync()
+        t1 = time.perf_counter()
+        loss = loss_of(net, bscan, target)
+        sync()
+        t2 = time.perf_counter()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        sync()
+        t3 = time.perf_counter()
+        data_s, forward_s, backward_s = data_s + t1 - t0, forward_s + t2 - t1, backward_s + t3 - t2
+        total += float(loss.detach()) * len(target)
+        windows += len(target)
+        if not math.isfinite(total):
+            raise DataError(
+                f"epoch {epoch}, step {step}: the loss is not finite; lower the learning rate or check the data"
+            )
+        if on_step is not None:
+            on_step(
+                StepProgress(
+                    epoch,
+                    config.epochs,
+                    step,
+                    len(loader),
+                    total / windows,
+                    optimizer.param_groups[0]["lr"],
+                    windows / (t3 - started),
+                )
+            )
+        interrupt.checkpoint()
+    seconds = time.perf_counter() - started
+    return EpochRecord(
+        epoch=epoch,
+        train_loss=total / windows,
+        val_loss=evaluate_loss(net, val_ds, config, device) if val_ds is not None and len(val_ds) else None,
+        learning_rate=optimizer.param_groups[0]["lr"],
+        seconds=seconds,
+        windows_per_s=windows / seconds,
+        data_s=data_s,
+        forward_s=forward_s,
+        backward_s=backward_s,
+    )
+
+
+@torch.inference_mode()
+def evaluate_loss(net: nn.Module, ds: SequenceDataset, config: TrainingConfig, device: torch.device) -> float:
+    """The config's loss over every window of ``ds``, the model in eval mode (no augmentation)."""
+    was_training = net.training
+    net.eval()
+    total, count = 0.0, 0
+    for batch in _loader(ds, max(config.batch_size, 256), False, 0, 0):
+        target = window_target(batch["step_displacement"].to(device), net.config.span, config.direction)
+        total += float(loss_of(net, batch["bscan"].to(device), target)) * len(target)
+        count += len(target)
+        interrupt.checkpoint()
+    net.train(was_training)
+    return total / count
