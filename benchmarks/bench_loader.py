@@ -4,10 +4,13 @@ On a directory of converted sequences (by default 35 synthetic 10-minute sequenc
 ``marslgpr-data synth ... -n 35 --duration 600`` and ``convert``), this measures windows per
 second over one full epoch of the training split with the paper's filters, for 0 and 2
 workers, cold (a fresh dataset: files read, every window filtered) and cached (the second
-epoch of persistent workers), each two ways: batched (the DataLoader fetches a batch with
+epoch of persistent workers), each three ways: batched (the DataLoader fetches a batch with
 ``SequenceDataset.__getitems__``, one gather) and per-item (the same dataset behind a wrapper
 without ``__getitems__``, so that the DataLoader calls ``ds[i]`` for each index, as it did before
-``__getitems__``). Both go through the default collate, and give the same batches. It then
+``__getitems__``), both through the default collate; and gathered: ``__getitems__`` with
+``collate_fn=collate_windows``, which hands the gathered batch over without taking it apart and
+stacking it again (what the DataModule and the training loop use). All three give the same
+batches. It then
 times one training step (forward, backward, Adam) of a model with GPRFormer's dimensions at
 batch 128 (a linear 200 -> 256 encoder, learned positions, six pre-norm transformer layers with
 four heads and an MLP ratio of 3, sequence pooling and a two-layer head) and prints how long
@@ -28,6 +31,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from marslgpr_data import SequenceDataset
+from marslgpr_data.datasets import collate_windows
 
 
 class GPRFormerSized(nn.Module):
@@ -96,7 +100,7 @@ def main() -> None:
     args = parser.parse_args()
     rows = []
     for workers in (0, 2):
-        for fetch in ("per-item", "batched"):
+        for fetch in ("per-item", "batched", "gathered"):
             dataset = SequenceDataset(args.root, split=None if args.split == "all" else args.split)
             loader = DataLoader(
                 PerItem(dataset) if fetch == "per-item" else dataset,
@@ -104,6 +108,7 @@ def main() -> None:
                 shuffle=True,
                 num_workers=workers,
                 persistent_workers=workers > 0,
+                collate_fn=collate_windows if fetch == "gathered" else None,
             )
             for label in ("cold", "cached"):
                 n, seconds = epoch(loader)
@@ -115,12 +120,12 @@ def main() -> None:
         f"{os.cpu_count()} CPUs, torch {torch.__version__}"
     )
     print(f"GPRFormer-sized step at batch {args.batch_size}: {step * 1000:.1f} ms (forward, backward, Adam, CPU)")
-    print(f"{'workers':>7} {'fetch':>8} {'epoch':>7} {'windows/s':>10} {'ms/batch':>9} {'loader/step':>12}")
+    print(f"{'workers':>7} {'fetch':>9} {'epoch':>7} {'windows/s':>10} {'ms/batch':>9} {'loader/step':>12}")
     for r in rows:
         per_batch = r["seconds"] / (r["windows"] / args.batch_size)
         r["ratio"] = per_batch / step
         print(
-            f"{r['workers']:>7} {r['fetch']:>8} {r['epoch']:>7} {r['windows'] / r['seconds']:10.0f} "
+            f"{r['workers']:>7} {r['fetch']:>9} {r['epoch']:>7} {r['windows'] / r['seconds']:10.0f} "
             f"{per_batch * 1000:9.2f} {r['ratio']:12.3f}"
         )
     results = Path(__file__).with_name("results")

@@ -14,6 +14,7 @@ import torch
 from torch.utils.data import DataLoader, default_collate
 
 from marslgpr_data import MarsLGPRDataModule, SequenceDataset
+from marslgpr_data.datasets import WindowBatch, collate_windows
 from marslgpr_data.errors import DataError, MarsLGPRError, ParameterError, UsageError
 from marslgpr_data.h5 import open_sequence
 
@@ -276,11 +277,12 @@ def test_a_batch_fetched_at_once_is_the_batch_of_its_samples_one_by_one(h5_world
     for indices in _index_sets(batched):
         samples = batched.__getitems__(indices)
         one_by_one = [single[i] for i in indices]
-        assert isinstance(samples, list) and len(samples) == len(indices)
+        assert isinstance(samples, WindowBatch) and len(samples) == len(indices)
         for sample, alone in zip(samples, one_by_one, strict=True):
             assert sample["target"] is sample[batched.target]
             _assert_same_batch(sample, alone)  # each sample as ds[i] gives it, types and all
         _assert_same_batch(default_collate(samples), default_collate(one_by_one))
+        _assert_same_batch(collate_windows(samples), default_collate(one_by_one))  # the gathered batch as it is
     assert batched.__getitems__([]) == []
     with pytest.raises(IndexError):
         batched.__getitems__([0, len(batched)])
@@ -312,20 +314,26 @@ def test_with_transforms_a_batch_falls_back_to_one_sample_at_a_time(h5_world: Pa
     _assert_same_batch(batch, expected)
 
 
+@pytest.mark.parametrize("collate", [None, collate_windows])
 @pytest.mark.parametrize("workers", [0, 2])
 @pytest.mark.parametrize("cache_filtered", [True, False])
 def test_a_dataloader_gives_the_same_batches_as_one_fetching_sample_by_sample(
-    h5_world: Path, workers: int, cache_filtered: bool
+    h5_world: Path, workers: int, cache_filtered: bool, collate: object
 ) -> None:
-    def batches(dataset: torch.utils.data.Dataset) -> list[dict]:
+    def batches(dataset: torch.utils.data.Dataset, collate_fn: object = None) -> list[dict]:
         loader = DataLoader(
-            dataset, batch_size=48, shuffle=True, num_workers=workers, generator=torch.Generator().manual_seed(4)
+            dataset,
+            batch_size=48,
+            shuffle=True,
+            num_workers=workers,
+            generator=torch.Generator().manual_seed(4),
+            collate_fn=collate_fn,  # type: ignore[arg-type]
         )
         return list(loader)
 
     options = {"split": "train", "cache_filtered": cache_filtered}
     got, expected = (
-        batches(SequenceDataset(h5_world, **options)),
+        batches(SequenceDataset(h5_world, **options), collate),
         batches(_PerItem(SequenceDataset(h5_world, **options))),
     )
     assert len(got) == len(expected) > 2 and len(got[-1]["bscan"]) < 48  # a short last batch too

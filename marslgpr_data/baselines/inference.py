@@ -15,7 +15,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from .. import interrupt
-from ..datasets import SequenceDataset
+from ..datasets import SequenceDataset, collate_windows
 from ..errors import DataError, ParameterError
 from ..h5 import open_sequence
 from .predictions import WindowPredictions
@@ -54,7 +54,7 @@ def predict(
     was_training = net.training
     net.eval()
     index, value, variance = [], [], []
-    for batch in DataLoader(ds, batch_size=batch_size, shuffle=False):
+    for batch in DataLoader(ds, batch_size=batch_size, shuffle=False, collate_fn=collate_windows):
         out = net(batch["bscan"].to(device))
         if isinstance(out, tuple):
             value.append(out[0].float().cpu().numpy())

@@ -22,7 +22,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader
 
 from .. import interrupt
-from ..datasets import MarsLGPRDataModule, SequenceDataset
+from ..datasets import MarsLGPRDataModule, SequenceDataset, collate_windows
 from ..datasets.sequence_dataset import Root
 from ..errors import DataError, ParameterError, UsageError
 from .config import TrainingConfig
@@ -219,7 +219,9 @@ def train(
 
 def _loader(ds: SequenceDataset, batch_size: int, shuffle: bool, seed: int, workers: int) -> DataLoader:
     generator = torch.Generator().manual_seed(seed) if shuffle else None
-    return DataLoader(ds, batch_size=batch_size, shuffle=shuffle, generator=generator, num_workers=workers)
+    return DataLoader(
+        ds, batch_size=batch_size, shuffle=shuffle, generator=generator, num_workers=workers, collate_fn=collate_windows
+    )
 
 
 def _epoch(

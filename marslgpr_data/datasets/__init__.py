@@ -1,7 +1,7 @@
 """Loading converted sequences for training: filters, ``SequenceDataset``, the DataModule."""
 
 from .filters import FilterChain, background_removal, dewow, resolve_filters, sec_gain, wavelet_denoise
-from .sequence_dataset import SequenceDataset
+from .sequence_dataset import SequenceDataset, WindowBatch, collate_windows
 from .windows import window_starts
 
 
@@ -17,7 +17,9 @@ __all__ = [
     "FilterChain",
     "MarsLGPRDataModule",
     "SequenceDataset",
+    "WindowBatch",
     "background_removal",
+    "collate_windows",
     "dewow",
     "resolve_filters",
     "sec_gain",

@@ -25,7 +25,7 @@ from ..errors import ParameterError, UsageError
 from ..h5 import open_sequence
 from ..words import plural
 from .filters import FilterChain, Step, resolve_filters
-from .sequence_dataset import TARGETS, Root, SequenceDataset, converted_sequences
+from .sequence_dataset import TARGETS, Root, SequenceDataset, collate_windows, converted_sequences
 from .windows import check_window, whole_number
 
 if importlib.util.find_spec("lightning") is not None:
@@ -276,6 +276,7 @@ class MarsLGPRDataModule(_Base):
             persistent_workers=self.num_workers > 0,
             pin_memory=self.pin_memory,
             generator=generator,
+            collate_fn=collate_windows,
         )
 
     def train_dataloader(self) -> DataLoader:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, default_collate
 
 from ..catalogue import SPLITS, load_manifest
 from ..errors import DataError, ParameterError
@@ -120,6 +120,51 @@ def _read(path: Path, identity: Identity) -> _Arrays:
             yaw=f.read("aligned/yaw"),
             valid=f.read("aligned/valid"),
         )
+
+
+class WindowBatch(Sequence[dict[str, Any]]):
+    """A batch of samples gathered at once (``SequenceDataset.__getitems__``): one tensor a field
+    over the whole batch, ``columns``, already in the form the default collate would give.
+
+    It is a sequence of samples, so the default collate stacks it like a list of ``ds[i]``; each
+    sample's tensors are views of the batch's. ``collate_windows`` returns ``columns`` directly.
+    """
+
+    def __init__(self, columns: dict[str, Any], target: str) -> None:
+        self.columns = columns
+        self.target = target
+        """Which field ``target`` is (a sample's ``target`` is that field's own value)."""
+        self._samples: list[dict[str, Any]] | None = None
+
+    def __len__(self) -> int:
+        return len(self.columns["sequence"])
+
+    def __getitem__(self, i: int) -> dict[str, Any]:  # type: ignore[override]
+        return self._unbound()[i]
+
+    def _unbound(self) -> list[dict[str, Any]]:
+        """The samples, made once, all together (``unbind`` views: one call a field, not a sample)."""
+        if self._samples is None:
+            fields = {
+                key: column.unbind(0) if isinstance(column, torch.Tensor) else column
+                for key, column in self.columns.items()
+            }
+            fields["index"] = self.columns["index"].tolist()
+            fields["valid"] = self.columns["valid"].tolist()
+            fields["target"] = fields[self.target]
+            keys = list(fields)
+            self._samples = [dict(zip(keys, values, strict=True)) for values in zip(*fields.values(), strict=True)]
+        return self._samples
+
+
+def collate_windows(batch: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The DataLoader's ``collate_fn`` for a ``SequenceDataset``: the gathered batch as it is
+    (``WindowBatch.columns``, the very batch the default collate would build, without taking it
+    apart and stacking it again); anything else (samples through ``transforms``) goes to the
+    default collate."""
+    if isinstance(batch, WindowBatch):
+        return dict(batch.columns)
+    return default_collate(batch)
 
 
 class SequenceDataset(Dataset):
@@ -396,7 +441,7 @@ class SequenceDataset(Dataset):
         sample["target"] = sample[self.target]
         return self.transforms(sample) if self.transforms is not None else sample
 
-    def __getitems__(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+    def __getitems__(self, indices: Sequence[int]) -> WindowBatch | list[dict[str, Any]]:
         """The samples ``[self[i] for i in indices]``, gathered at once; what a DataLoader with a
         ``batch_size`` (or a ``batch_sampler``) calls for each batch, since torch 2.1.
 
@@ -406,9 +451,11 @@ class SequenceDataset(Dataset):
         collate makes of it is the one it would make of ``self[i]`` one by one. Each field is one
         fancy index of the per-window arrays over the whole batch (the B-scans from the cache of
         filtered windows; with ``cache_filtered=False``, the raw windows filtered in one call),
-        and each sample's tensors are views of those batch tensors (``unbind``), which the collate
-        copies into the batch. With ``transforms``, it falls back to ``self[i]`` for each index,
-        so that a transform still sees one sample at a time, as it would without a batch.
+        held by a ``WindowBatch``, whose samples are views of those batch tensors, which the
+        default collate copies into the batch; ``collate_windows`` hands the gathered batch over
+        as it is, without that round trip. With ``transforms``, it falls back to ``self[i]`` for
+        each index, so that a transform still sees one sample at a time, as it would without a
+        batch.
         """
         if self.transforms is not None:
             return [self[i] for i in indices]
@@ -434,20 +481,19 @@ class SequenceDataset(Dataset):
                 rows = self._index[positions[where], 1][:, None] + np.arange(self.window)[None, :]
                 raw[where] = self._sequence(k).traces[rows]
             bscan = self.filters(raw)
-        columns = {
-            "bscan": torch.from_numpy(bscan).unbind(0),
-            "displacement": torch.from_numpy(windows.displacement[positions]).unbind(0),
-            "step_displacement": torch.from_numpy(windows.steps[positions]).unbind(0),
-            "wheel_displacement": torch.from_numpy(windows.wheel[positions]).unbind(0),
-            "stamps": torch.from_numpy(windows.stamps[positions]).unbind(0),
-            "yaw": torch.from_numpy(windows.yaw[positions]).unbind(0),
+        columns: dict[str, Any] = {
+            "bscan": torch.from_numpy(bscan),
+            "displacement": torch.from_numpy(windows.displacement[positions]),
+            "step_displacement": torch.from_numpy(windows.steps[positions]),
+            "wheel_displacement": torch.from_numpy(windows.wheel[positions]),
+            "stamps": torch.from_numpy(windows.stamps[positions]),
+            "yaw": torch.from_numpy(windows.yaw[positions]),
             "sequence": [self.sequences[k] for k in ks.tolist()],
-            "index": self._index[positions, 1].tolist(),
-            "valid": windows.valid[positions].tolist(),
+            "index": torch.from_numpy(self._index[positions, 1]),
+            "valid": torch.from_numpy(windows.valid[positions]),
         }
         columns["target"] = columns[self.target]
-        keys = list(columns)
-        return [dict(zip(keys, values, strict=True)) for values in zip(*columns.values(), strict=True)]
+        return WindowBatch(columns, self.target)
 
     def plot(self, i: int, out: str | Path | None = None, **options: Any) -> Any:
         """Sample ``i`` drawn: its B-scan against two-way time and the displacement through it
