@@ -17,7 +17,7 @@ $(BIN)/activate:
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 	$(BIN)/python -m pip install --quiet "$(TORCH)" || $(BIN)/python -m pip install --quiet "torch>=2.2"
-	$(BIN)/python -m pip install --quiet -e ".[dev,dask,lightning,plot]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,dask,lightning,plot,onnx]"
 	touch $@
 
 venv: $(VENV)/.installed
