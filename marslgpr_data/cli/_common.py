@@ -28,7 +28,8 @@ stderr = Console(stderr=True)
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="marslgpr-data")
 def app() -> None:
-    """The MarsLGPR GPR rover dataset: synthesize, download, convert and inspect sequences."""
+    """The MarsLGPR GPR rover dataset: synthesize, download, convert and inspect sequences; train and
+    evaluate the paper's baselines on them."""
 
 
 def _remember(ctx: click.Context, param: click.Parameter, value: bool) -> None:
