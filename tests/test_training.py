@@ -150,6 +150,32 @@ def test_what_a_run_refuses(h5_world: Path, tmp_path: Path) -> None:
         resolve_device("tpu")
 
 
+def test_resume_refuses_other_data(h5_world: Path, tmp_path: Path) -> None:
+    import shutil
+
+    import h5py
+
+    data = tmp_path / "h5"
+    shutil.copytree(h5_world, data)
+    two = dataclasses.replace(TINY, epochs=2)
+
+    def stop(record: object) -> None:
+        raise Stop
+
+    with pytest.raises(Stop):
+        train(data, tmp_path / "run", "gprformer", two, device="cpu", on_epoch=stop)
+    run = open_run(tmp_path / "run")
+    val = next(f for f in run.record["data"]["files"] if f["role"] == "val")
+    train_file = Path(next(f for f in run.record["data"]["files"] if f["role"] == "train")["file"])
+    with h5py.File(train_file, "a") as f:  # converted again, in effect: other bytes
+        f.attrs["touched"] = 1
+    with pytest.raises(UsageError, match="the data changed since the run started"):
+        train(data, tmp_path / "run", "gprformer", device="cpu", resume=True)
+    Path(val["file"]).unlink()
+    with pytest.raises(UsageError, match="trained on other sequences"):
+        train(data, tmp_path / "run", "gprformer", device="cpu", resume=True)
+
+
 def test_a_damaged_checkpoint_is_named(h5_world: Path, tmp_path: Path) -> None:
     run = train(h5_world, tmp_path / "run", "gprformer", dataclasses.replace(TINY, epochs=1), device="cpu")
     run.checkpoint_path(1).write_bytes(b"not a checkpoint")

@@ -9,6 +9,8 @@ the same steps.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 from torch import nn
@@ -81,9 +83,9 @@ def predict(
     return out_predictions
 
 
-def _wheel_sign(path: object, starts: np.ndarray, span: int) -> np.ndarray:
+def _wheel_sign(path: Path, starts: np.ndarray, span: int) -> np.ndarray:
     """The sign of the encoders' distance over each window's span (0 where they did not turn)."""
-    with open_sequence(path) as f:  # type: ignore[arg-type]
+    with open_sequence(path) as f:
         if "wheels" not in f.streams:
             raise DataError(
                 f"{path}: has no wheel encoders to sign a magnitude model's predictions; use a signed model"

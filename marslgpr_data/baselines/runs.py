@@ -233,9 +233,3 @@ def read_history(path: Path) -> list[EpochRecord]:
         ]
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise DataError(f"{path}: not a readable history ({exc})") from None
-
-
-def data_files(run: Run, role: str | None = None) -> list[DataFile]:
-    """The data files run.json records (of one ``role``, or all)."""
-    files = [DataFile(**entry) for entry in run.record["data"]["files"]]
-    return [f for f in files if role is None or f.role == role]

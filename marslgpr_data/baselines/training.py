@@ -22,6 +22,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader
 
 from .. import interrupt
+from ..checksums import sha256
 from ..datasets import MarsLGPRDataModule, SequenceDataset, collate_windows
 from ..datasets.sequence_dataset import Root
 from ..errors import DataError, ParameterError, UsageError
@@ -177,14 +178,14 @@ def train(
     for ds in (train_ds, val_ds):
         if ds is not None and len(ds) * config.window * ds.samples * 4 > CACHE_LIMIT_BYTES:
             ds.cache_filtered = False
+    files = [(n, p, "train") for n, p in zip(train_ds.sequences, train_ds.paths, strict=True)]
+    if val_ds is not None:
+        files += [(n, p, "val") for n, p in zip(val_ds.sequences, val_ds.paths, strict=True)]
     if not resume:
         config = dataclasses.replace(config, samples=train_ds.samples)
-        files = [(n, p, "train") for n, p in zip(train_ds.sequences, train_ds.paths, strict=True)]
-        if val_ds is not None:
-            files += [(n, p, "val") for n, p in zip(val_ds.sequences, val_ds.paths, strict=True)]
         run = create_run(out, kind, config, files, str(chosen), str(data))
-    elif run.config.samples != train_ds.samples:
-        raise DataError(f"{data}: traces of {train_ds.samples} samples; the run was trained on {run.config.samples}")
+    else:
+        check_same_data(run, files)
 
     net = kind.build(config).to(chosen)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
@@ -215,6 +216,24 @@ def train(
         if on_epoch is not None:
             on_epoch(record)
     return run
+
+
+def check_same_data(run: Run, files: list[tuple[str, Path, str]]) -> None:
+    """Refuse to resume ``run`` on other data than it started on: other sequences, other roles
+    (the validation draw), or a file converted again (its sha256)."""
+    recorded = {f["sequence"]: (f["role"], f["sha256"]) for f in run.record["data"]["files"]}
+    now = {name: role for name, _, role in files}
+    if set(now.items()) != {(name, role) for name, (role, _) in recorded.items()}:
+        raise UsageError(
+            f"{run.path}: was trained on other sequences (or another validation draw) than the data given now; "
+            "give the same data, or start a new run"
+        )
+    changed = [name for name, path, _ in files if sha256(path) != recorded[name][1]]
+    if changed:
+        raise UsageError(
+            f"{run.path}: the data changed since the run started ({', '.join(changed)} converted again); "
+            "start a new run"
+        )
 
 
 def _loader(ds: SequenceDataset, batch_size: int, shuffle: bool, seed: int, workers: int) -> DataLoader:

@@ -221,15 +221,14 @@ def export(run: Path, onnx_out: bool, epoch: int | None) -> None:
     batch of the run's shape is compared with PyTorch's, and the largest difference printed.
     Needs the onnx extra (pip install 'marslgpr-data[onnx]'); see docs/baselines.md.
     """
+    import torch
+
     from ..baselines.export import export_onnx, max_difference
     from ..baselines.inference import load_model
     from ..baselines.runs import open_run
 
-    opened = open_run(run)
-    net = load_model(opened, epoch)
+    net = load_model(open_run(run), epoch)
     target = export_onnx(net, run / "model.onnx")
-    import torch
-
     example = torch.randn(4, net.config.window, net.config.samples, generator=torch.Generator().manual_seed(0))
     note(f"ONNX Runtime against PyTorch on a batch of 4: largest difference {max_difference(net, target, example):.2e}")
     say(str(target))
