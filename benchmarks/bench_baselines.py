@@ -36,9 +36,11 @@ from marslgpr_data.baselines.training import train
 
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "paper": ("gprformer", {}),
-    "magnitude-augmented": (
+    "tuned": (
         "gprformer",
         {
+            "learning_rate": 1e-3,
+            "lr_warmup_steps": 200,
             "direction": "magnitude",
             "augment_reverse": 0.5,
             "augment_noise": 0.05,

@@ -14,7 +14,7 @@ from marslgpr_data import SequenceDataset
 from marslgpr_data.baselines.gprformer import GPRFormerConfig
 from marslgpr_data.baselines.inference import dataset_for, load_model, predict
 from marslgpr_data.baselines.runs import open_run
-from marslgpr_data.baselines.training import augment, epoch_seed, resolve_device, train, window_target
+from marslgpr_data.baselines.training import augment, epoch_seed, lr_factor, resolve_device, train, window_target
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
 from marslgpr_data.errors import ConfigError, DataError, ParameterError, UsageError
@@ -229,6 +229,15 @@ def test_the_other_augmentations_are_off_at_zero_and_do_what_they_say() -> None:
         moved += shift != 0
         assert torch.equal(window[:, :3].unique(), window[:, :3].unique())  # edge samples repeat, no wrap
     assert moved > 40  # most windows moved; seven shifts to draw from
+
+
+def test_the_schedule_warms_up_then_decays_linearly() -> None:
+    linear = GPRFormerConfig(lr_end_factor=0.1)
+    assert [lr_factor(linear, s, 100) for s in (0, 50, 100, 150)] == pytest.approx([1.0, 0.55, 0.1, 0.1])
+    warm = GPRFormerConfig(lr_warmup_steps=4, lr_schedule="constant")
+    assert [lr_factor(warm, s, 100) for s in (0, 1, 3, 4, 99)] == pytest.approx([0.25, 0.5, 1.0, 1.0, 1.0])
+    both = GPRFormerConfig(lr_warmup_steps=10, lr_end_factor=0.0)
+    assert lr_factor(both, 9, 100) == 1.0 and lr_factor(both, 10, 100) == pytest.approx(0.9)
 
 
 def test_epoch_seeds_differ_by_epoch_and_by_seed() -> None:

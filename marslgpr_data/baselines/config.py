@@ -43,6 +43,9 @@ class TrainingConfig:
     epochs (the paper's linear scheduler); ``"constant"``."""
     lr_end_factor: float = 0.01
     """Where the linear schedule ends, as a fraction of ``learning_rate`` (*not in the paper*)."""
+    lr_warmup_steps: int = 0
+    """Steps of a linear warm-up from 0 to ``learning_rate`` before the schedule (*not in the
+    paper*: 0; a transformer trained at a higher rate wants one)."""
     weight_decay: float = 0.0
     """Adam's L2 weight decay (*not in the paper*: 0)."""
     epochs: int = 100
@@ -75,7 +78,13 @@ class TrainingConfig:
     the samples shifted in are the edge's."""
 
     def __post_init__(self) -> None:
-        for name, least in (("batch_size", 1), ("epochs", 1), ("seed", 0), ("augment_shift", 0)):
+        for name, least in (
+            ("batch_size", 1),
+            ("epochs", 1),
+            ("seed", 0),
+            ("augment_shift", 0),
+            ("lr_warmup_steps", 0),
+        ):
             value = getattr(self, name)
             if not _whole(value):
                 raise ParameterError(name, f"must be a whole number, not {value!r}")

@@ -65,6 +65,17 @@ def resolve_device(device: str) -> torch.device:
     return chosen
 
 
+def lr_factor(config: TrainingConfig, step: int, total_steps: int) -> float:
+    """The learning rate at ``step`` (of ``total_steps``) over ``config.learning_rate``: a linear
+    warm-up from 0 over ``lr_warmup_steps``, then the schedule (linear to ``lr_end_factor``, or
+    constant)."""
+    if step < config.lr_warmup_steps:
+        return (step + 1) / config.lr_warmup_steps
+    if config.lr_schedule != "linear":
+        return 1.0
+    return 1.0 - (1.0 - config.lr_end_factor) * min(step, total_steps) / total_steps
+
+
 def epoch_seed(seed: int, epoch: int) -> int:
     """The seed of epoch ``epoch``'s randomness (shuffling, dropout, augmentations)."""
     return (seed * 1_000_003 + epoch) % (1 << 63)
@@ -191,10 +202,7 @@ def train(
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train_ds) / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
-    end = config.lr_end_factor if config.lr_schedule == "linear" else 1.0
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda step: 1.0 - (1.0 - end) * min(step, total_steps) / total_steps
-    )
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: lr_factor(config, step, total_steps))
     first = run.last_epoch() + 1
     if first > 1:
         state = run.load_checkpoint()
