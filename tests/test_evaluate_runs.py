@@ -55,8 +55,8 @@ def test_evaluate_writes_predictions_and_one_table_into_every_run(h5_world: Path
     assert table.methods == (WHEELS, CALIBRATED, MEAN, "Wick.*", "GPRFormer", ORACLE)
     test = SequenceDataset(h5_world, split="test", filters=None)
     for run in (runs["gprformer"], runs["wick"]):
-        assert (run / "evaluation" / "displacement.md").read_text() == table.to_markdown()
-        files = sorted((run / "predictions").glob("*.h5"))
+        assert (run / "evaluation" / "test" / "displacement.md").read_text() == table.to_markdown()
+        files = sorted((run / "predictions" / "test").glob("*.h5"))
         assert [f.stem for f in files] == test.sequences
         read = read_predictions(files[0])
         assert read.run["seed"] == 0 and read.run["epoch"] == 1 and read.config["samples"] == 200
@@ -65,7 +65,7 @@ def test_evaluate_writes_predictions_and_one_table_into_every_run(h5_world: Path
         p = read.predictions
         np.testing.assert_array_equal(p.stamps, np.stack([stamps[p.starts], stamps[p.starts + p.span]], axis=1))
     # The rows read back from the files are the ones the table scored.
-    rows = load_rows(sorted((runs["wick"] / "predictions").glob("*.h5")))
+    rows = load_rows(sorted((runs["wick"] / "predictions" / "test").glob("*.h5")))
     assert list(rows) == ["Wick.*"]
     column = table.columns[0]
     assert table.cell("Wick.*", column).steps == table.results["Wick.*"][test.sequences[0]].count
@@ -88,9 +88,36 @@ def test_a_heteroscedastic_run_reports_its_calibration(h5_world: Path, runs: dic
     assert "GPRFormer" in table.calibration
     result = table.calibration["GPRFormer"]
     assert result.count > 0 and 0 <= result.within_1sigma <= result.within_2sigma <= 1
-    assert (runs["hetero"] / "evaluation" / "calibration.csv").is_file()
-    (written,) = (read_predictions(f) for f in (runs["hetero"] / "predictions").glob("*.h5"))
-    assert written.predictions.variance is not None and (written.predictions.variance > 0).all()
+    assert (runs["hetero"] / "evaluation" / "test" / "calibration.csv").is_file()
+    (written,) = (read_predictions(f) for f in (runs["hetero"] / "predictions" / "test").glob("*.h5"))
+    variance = written.predictions.variance
+    assert variance is not None and (variance > 0).all()
+    from marslgpr_data.baselines.runs import open_run
+
+    net = load_model(open_run(runs["hetero"]))
+    ds = dataset_for(net, str(h5_world), "test")
+    with torch.inference_mode():
+        mean, log_var = net(ds[5]["bscan"][None])
+    assert variance[5] == pytest.approx(float(log_var.exp()), rel=1e-5)
+    assert written.predictions.prediction[5] == pytest.approx(float(mean), abs=1e-6)
+
+
+def test_evaluate_refuses_a_run_twice_and_sequences_a_run_has_seen(
+    h5_world: Path, runs: dict[str, Path], tmp_path: Path
+) -> None:
+    from marslgpr_data.errors import UsageError
+
+    with pytest.raises(UsageError, match="given twice"):
+        evaluate_runs([runs["gprformer"], runs["gprformer"]], h5_world, plots=False)
+    with pytest.raises(UsageError, match="trained or validated on"):
+        evaluate_runs([runs["gprformer"]], h5_world, split="train", plots=False)
+
+
+def test_the_commands_name_every_model() -> None:
+    from marslgpr_data.baselines.models import MODELS
+    from marslgpr_data.cli.baselines import MODEL_NAMES
+
+    assert set(MODEL_NAMES) == set(MODELS)
 
 
 def test_evaluate_on_the_command_line(
@@ -99,7 +126,7 @@ def test_evaluate_on_the_command_line(
     assert main(["evaluate", str(runs["gprformer"]), "--data", str(h5_world)]) == 0
     out = capsys.readouterr().out
     assert "| GPRFormer |" in out and "Published (paper)" in out
-    pngs = sorted(p.name for p in (runs["gprformer"] / "evaluation").glob("*.png"))
+    pngs = sorted(p.name for p in (runs["gprformer"] / "evaluation" / "test").glob("*.png"))
     assert "displacement.png" in pngs and len(pngs) == 2  # all sequences, and the one test sequence
     assert main(["evaluate", str(h5_world), "--data", str(h5_world)]) == 2
     assert "not a run directory" in capsys.readouterr().err

@@ -19,6 +19,7 @@ from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
 from marslgpr_data.errors import ConfigError, DataError, ParameterError, UsageError
 from marslgpr_data.h5 import open_sequence
+from marslgpr_data.metrics import window_truth
 
 TINY = GPRFormerConfig(
     width=16, layers=1, heads=1, mlp_ratio=2.0, head_hidden=8, batch_size=32, epochs=3, val_sequences=1, dropout=0.1
@@ -194,7 +195,7 @@ def test_the_target_is_the_displacement_over_the_last_span_steps() -> None:
 
 
 def test_reversing_a_window_reverses_its_traces_and_negates_its_steps() -> None:
-    config = GPRFormerConfig(augment_reverse=1.0)
+    config = GPRFormerConfig(augment_reverse=1.0, direction="magnitude")
     bscan = torch.arange(2 * 4 * 3, dtype=torch.float32).reshape(2, 4, 3)
     steps = torch.tensor([[0.0, 1.0, 2.0, 4.0], [0.0, 0.5, 0.0, -1.0]])
     flipped, flipped_steps = augment(bscan, steps, config, torch.Generator().manual_seed(0))
@@ -227,7 +228,10 @@ def test_the_other_augmentations_are_off_at_zero_and_do_what_they_say() -> None:
     for window, original in zip(shifted, bscan, strict=True):
         shift = next(s for s in range(-3, 4) if torch.equal(window[:, 10:190], original[:, 10 - s : 190 - s]))
         moved += shift != 0
-        assert torch.equal(window[:, :3].unique(), window[:, :3].unique())  # edge samples repeat, no wrap
+        if shift > 0:  # shifted later in time: the first samples repeat the first, nothing wraps round
+            assert torch.equal(window[:, :shift], original[:, :1].expand(-1, shift))
+        elif shift < 0:
+            assert torch.equal(window[:, shift:], original[:, -1:].expand(-1, -shift))
     assert moved > 40  # most windows moved; seven shifts to draw from
 
 
@@ -237,12 +241,40 @@ def test_the_schedule_warms_up_then_decays_linearly() -> None:
     warm = GPRFormerConfig(lr_warmup_steps=4, lr_schedule="constant")
     assert [lr_factor(warm, s, 100) for s in (0, 1, 3, 4, 99)] == pytest.approx([0.25, 0.5, 1.0, 1.0, 1.0])
     both = GPRFormerConfig(lr_warmup_steps=10, lr_end_factor=0.0)
-    assert lr_factor(both, 9, 100) == 1.0 and lr_factor(both, 10, 100) == pytest.approx(0.9)
+    # After the warm-up the decay starts from the full rate and ends with the last step.
+    assert [lr_factor(both, s, 100) for s in (9, 10, 55, 100)] == pytest.approx([1.0, 1.0, 0.5, 0.0])
 
 
-def test_epoch_seeds_differ_by_epoch_and_by_seed() -> None:
-    seeds = {epoch_seed(s, e) for s in range(5) for e in range(1, 50)}
-    assert len(seeds) == 5 * 49
+def test_epoch_seeds_differ_by_epoch_by_seed_and_by_stream() -> None:
+    streams = ("shuffle", "dropout", "augment")
+    seeds = {epoch_seed(s, e, k) for s in range(5) for e in range(1, 50) for k in streams}
+    assert len(seeds) == 5 * 49 * 3
+    assert all(0 <= seed < 1 << 63 for seed in seeds)
+
+
+def test_a_signed_model_refuses_reversed_windows() -> None:
+    with pytest.raises(ParameterError, match="augment_reverse needs direction"):
+        GPRFormerConfig(augment_reverse=0.5)
+
+
+def test_the_gaussian_loss_has_no_floor_under_the_variance() -> None:
+    from marslgpr_data.baselines.training import loss_of
+
+    class Fixed(torch.nn.Module):
+        def __init__(self, log_var: float) -> None:
+            super().__init__()
+            self.log_var = torch.nn.Parameter(torch.tensor(log_var))
+
+        def forward(self, bscan: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return torch.zeros(len(bscan)), self.log_var.expand(len(bscan))
+
+    # An error of 0.3 mm with a predicted standard deviation of 0.05 mm: the loss must push the
+    # variance up (d loss / d log_var = (1 - error^2 / variance) / 2 < 0), also below (1 mm)^2.
+    model = Fixed(float(np.log(0.05e-3**2)))
+    loss = loss_of(model, torch.zeros(4, 1, 1), torch.full((4,), 0.3e-3))
+    loss.backward()
+    expected = 0.5 * (1 - (0.3e-3) ** 2 / 0.05e-3**2)
+    assert float(model.log_var.grad) == pytest.approx(expected, rel=1e-4)
 
 
 # --- predictions
@@ -272,11 +304,12 @@ def test_a_magnitude_model_takes_the_sign_of_the_wheels(h5_world: Path, tmp_path
     signed = predict(net, ds, direction="signed")
     signed_by_wheels = predict(net, ds)
     for a, b in zip(signed, signed_by_wheels, strict=True):
+        np.testing.assert_array_equal(np.abs(b.prediction), np.abs(a.prediction))
         with open_sequence(ds.paths[ds.sequences.index(a.sequence)]) as f:
-            wheel = f.read("aligned/wheel_distance")
-        sign = np.sign(wheel[a.starts + a.span] - wheel[a.starts])
-        np.testing.assert_array_equal(b.prediction, np.abs(a.prediction) * sign)
-        assert (sign < 0).any() or (sign > 0).all()
+            truth = window_truth(a.starts, a.span, f.read("aligned/displacement"))
+        moving = np.abs(truth) > 0.05  # the sign of a window that hardly moved is a coin toss
+        assert (truth[moving] < 0).any() and (truth[moving] > 0).any()  # the test sequence reverses
+        assert np.mean(np.sign(b.prediction[moving]) == np.sign(truth[moving])) > 0.95
 
 
 def test_a_dataset_of_another_window_is_refused(h5_world: Path, tmp_path: Path) -> None:

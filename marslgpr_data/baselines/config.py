@@ -67,8 +67,9 @@ class TrainingConfig:
     its size and take the sign from the wheel encoders over the same window (a B-scan looks the
     same driven backwards, so the sign is not in the GPR; docs/baselines.md)."""
     augment_reverse: float = 0.0
-    """Share of training windows whose traces are put in reverse order, the target's sign
-    flipped (the same ground driven backwards)."""
+    """Share of training windows whose traces are put in reverse order, with their steps (the
+    same ground driven backwards); only with ``direction="magnitude"``, since the sign of the
+    motion is not in the B-scan."""
     augment_noise: float = 0.0
     """Standard deviation of white noise added to a training window, relative to the window's own."""
     augment_gain: float = 0.0
@@ -124,6 +125,13 @@ class TrainingConfig:
             raise ParameterError("loss", f"must be {wanted!r} for {why}, not {self.loss!r}")
         if self.direction not in DIRECTIONS:
             raise ParameterError("direction", f"must be one of {', '.join(DIRECTIONS)}, not {self.direction!r}")
+        if self.augment_reverse > 0 and self.direction != "magnitude":
+            # A B-scan looks the same driven backwards: reversed windows with negated targets
+            # would teach a signed model to shrink every prediction towards zero.
+            raise ParameterError(
+                "augment_reverse",
+                'needs direction = "magnitude": a signed target cannot be read from a reversed window',
+            )
         if self.filters is not None and not isinstance(self.filters, str):
             raise ParameterError("filters", f"must be a filter chain's name or None, not {self.filters!r}")
 

@@ -37,9 +37,21 @@ def dataset_for(net: nn.Module, data: str, split: str | None = "test", **kwargs:
     """The windows ``net`` reads, of the sequences of ``split`` in ``data`` (its config's window
     and filters; every window, stride 1)."""
     config = net.config
-    ds = SequenceDataset(data, split=split, window=config.window, filters=config.filters, **kwargs)  # type: ignore[arg-type]
+    kwargs.setdefault("cache_filtered", False)  # each window is read once: filter it as it is drawn
+    try:
+        ds = SequenceDataset(data, split=split, window=config.window, filters=config.filters, **kwargs)  # type: ignore[arg-type]
+    except ParameterError as exc:
+        if exc.parameter != "window":
+            raise
+        raise DataError(
+            f"{data}: no sequence of the {split} split is as long as the {config.window} traces a window of "
+            f"{type(net).__name__} needs ({exc.problem})"
+        ) from None
     if ds.samples != config.samples:
-        raise DataError(f"{data}: traces of {ds.samples} samples; the model was trained on {config.samples}")
+        raise DataError(
+            f"{data}: traces of {ds.samples} samples; the model was trained on traces of {config.samples}: "
+            "evaluate it on data of the rig it was trained on"
+        )
     return ds
 
 

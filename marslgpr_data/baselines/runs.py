@@ -29,7 +29,7 @@ from typing import Any
 import torch
 
 from .. import __version__, interrupt
-from ..atomic import fsync_directory, partial_path, write_atomically
+from ..atomic import fsync_directory, partial_path, remove_orphans, write_atomically
 from ..checksums import sha256
 from ..errors import DataError, UsageError
 from .config import TrainingConfig
@@ -87,6 +87,11 @@ class Run:
     def checkpoints(self) -> Path:
         return self.path / CHECKPOINTS
 
+    def remove_orphans(self) -> None:
+        """Remove checkpoints a killed run left half-written (``atomic.remove_orphans``)."""
+        if self.checkpoints.is_dir():
+            remove_orphans(self.checkpoints)
+
     def checkpoint_path(self, epoch: int) -> Path:
         return self.checkpoints / f"epoch-{epoch:04d}.pt"
 
@@ -110,7 +115,10 @@ class Run:
         tmp = partial_path(target)
         with interrupt.deferred():  # a Ctrl-C here takes effect once the checkpoint is whole
             try:
-                torch.save({**state, "epoch": epoch, "config": self.config.to_dict(), "model": self.kind.name}, tmp)
+                with tmp.open("wb") as f:
+                    torch.save({**state, "epoch": epoch, "config": self.config.to_dict(), "model": self.kind.name}, f)
+                    f.flush()
+                    os.fsync(f.fileno())  # on disk before the rename makes it the checkpoint
                 os.replace(tmp, target)
             except BaseException:
                 tmp.unlink(missing_ok=True)
@@ -128,12 +136,16 @@ class Run:
         path = self.checkpoint_path(epoch)
         if not path.is_file():
             have = ", ".join(map(str, self.finished_epochs())) or "none"
-            raise DataError(f"{self.path}: no checkpoint of epoch {epoch} (the run has: {have}); train it first")
+            raise DataError(
+                f"{self.path}: no checkpoint of epoch {epoch} (the run has: {have}); it was not trained yet, or "
+                "--keep-checkpoints removed it"
+            )
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:
             raise DataError(f"{path}: not a readable checkpoint ({exc}); remove it and resume") from None
-        if state.get("model") != self.kind.name or state.get("config") != self.config.to_dict():
+        # Compared as configs, not tables: a field added to the config since keeps its default.
+        if state.get("model") != self.kind.name or self.kind.configure(state.get("config")) != self.config:
             raise DataError(f"{path}: the checkpoint is of another model or config than {self.path / RUN_FILE}")
         return state
 
@@ -158,6 +170,11 @@ def create_run(
 ) -> Run:
     """Start run directory ``path`` (new or empty): run.json with the data files ``(sequence,
     file, role)`` and their sha256."""
+    if kind.module == "__main__":
+        raise UsageError(
+            f"{kind.title}: its classes live in __main__, which no later process can import; "
+            "put the model in a module of its own and name that module in its ModelKind"
+        )
     if path.exists() and (not path.is_dir() or any(path.iterdir())):
         raise UsageError(f"{path}: exists and is not an empty directory; give a new --out, or --resume this run")
     record = {

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -26,6 +27,7 @@ from ..checksums import sha256
 from ..datasets import MarsLGPRDataModule, SequenceDataset, collate_windows
 from ..datasets.sequence_dataset import Root
 from ..errors import DataError, ParameterError, UsageError
+from ..h5 import open_sequence
 from .config import TrainingConfig
 from .models import ModelKind, model_kind
 from .runs import EpochRecord, Run, create_run, open_run
@@ -69,16 +71,24 @@ def lr_factor(config: TrainingConfig, step: int, total_steps: int) -> float:
     """The learning rate at ``step`` (of ``total_steps``) over ``config.learning_rate``: a linear
     warm-up from 0 over ``lr_warmup_steps``, then the schedule (linear to ``lr_end_factor``, or
     constant)."""
-    if step < config.lr_warmup_steps:
-        return (step + 1) / config.lr_warmup_steps
+    warmup = config.lr_warmup_steps
+    if step < warmup:
+        return (step + 1) / warmup
     if config.lr_schedule != "linear":
         return 1.0
-    return 1.0 - (1.0 - config.lr_end_factor) * min(step, total_steps) / total_steps
+    decay = max(total_steps - warmup, 1)
+    return 1.0 - (1.0 - config.lr_end_factor) * min(step - warmup, decay) / decay
 
 
-def epoch_seed(seed: int, epoch: int) -> int:
-    """The seed of epoch ``epoch``'s randomness (shuffling, dropout, augmentations)."""
-    return (seed * 1_000_003 + epoch) % (1 << 63)
+RANDOM_STREAMS = ("shuffle", "dropout", "augment")
+"""What an epoch draws at random, each from a seed of its own."""
+
+
+def epoch_seed(seed: int, epoch: int, stream: str) -> int:
+    """The seed of epoch ``epoch``'s draws of ``stream`` (one of ``RANDOM_STREAMS``): independent
+    of every other epoch's and stream's (numpy's ``SeedSequence`` over all three)."""
+    entropy = [seed, epoch, RANDOM_STREAMS.index(stream)]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
 def window_target(step_displacement: Tensor, span: int, direction: str) -> Tensor:
@@ -122,8 +132,11 @@ def loss_of(model: nn.Module, bscan: Tensor, target: Tensor) -> Tensor:
     """The config's loss: MSE, or the Gaussian negative log-likelihood of a heteroscedastic model."""
     out = model(bscan)
     if isinstance(out, tuple):
+        # Written out rather than F.gaussian_nll_loss, which clamps the variance at 1e-6 (a
+        # standard deviation of 1 mm, the scale of the errors here) and takes the gradient at
+        # the clamp, so that smaller variances drift to zero unchecked.
         mean, log_var = out
-        return F.gaussian_nll_loss(mean, target, log_var.exp(), full=True)
+        return 0.5 * (log_var + (target - mean).square() * torch.exp(-log_var) + math.log(2 * math.pi)).mean()
     return F.mse_loss(out, target)
 
 
@@ -156,6 +169,7 @@ def train(
         raise ParameterError("keep_checkpoints", f"must be at least 1 (or None: all), not {keep_checkpoints}")
     if resume:
         run = open_run(out)
+        run.remove_orphans()
         if run.kind.name != kind.name:
             raise UsageError(f"{out}: holds a {run.kind.title} run, not {kind.title}; give the run's model")
         if config is not None:
@@ -198,7 +212,11 @@ def train(
     else:
         check_same_data(run, files)
 
-    net = kind.build(config).to(chosen)
+    if config.direction == "magnitude":
+        _require_wheels(files)
+    with torch.random.fork_rng(devices=[]):  # a user's model that does not seed itself is seeded too
+        torch.manual_seed(config.seed)
+        net = kind.build(config).to(chosen)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train_ds) / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
@@ -211,8 +229,19 @@ def train(
         schedule.load_state_dict(state["schedule"])
         run.history = [EpochRecord(**record) for record in state["history"]]
 
+    shuffle = torch.Generator()
+    loader = DataLoader(
+        train_ds,
+        batch_size=config.batch_size,
+        shuffle=True,
+        generator=shuffle,  # reseeded each epoch: the sampler draws its order from it at each iter()
+        num_workers=num_workers,
+        persistent_workers=num_workers > 0,  # workers keep their filtered windows from epoch to epoch
+        collate_fn=collate_windows,
+    )
     for epoch in range(first, config.epochs + 1):
-        record = _epoch(net, train_ds, val_ds, config, optimizer, schedule, epoch, chosen, num_workers, on_step)
+        shuffle.manual_seed(epoch_seed(config.seed, epoch, "shuffle"))
+        record = _epoch(net, loader, val_ds, config, optimizer, schedule, epoch, chosen, on_step)
         run.history.append(record)
         state = {
             "model_state": net.state_dict(),
@@ -224,6 +253,17 @@ def train(
         if on_epoch is not None:
             on_epoch(record)
     return run
+
+
+def _require_wheels(files: list[tuple[str, Path, str]]) -> None:
+    """A magnitude model takes its sign from the encoders: every file needs them."""
+    for _, path, _ in files:
+        with open_sequence(path) as f:
+            if "wheels" not in f.streams:
+                raise DataError(
+                    f'{path}: has no wheel encoders, which a magnitude model (direction = "magnitude") takes '
+                    "its sign from; train a signed model on this data"
+                )
 
 
 def check_same_data(run: Run, files: list[tuple[str, Path, str]]) -> None:
@@ -244,29 +284,19 @@ def check_same_data(run: Run, files: list[tuple[str, Path, str]]) -> None:
         )
 
 
-def _loader(ds: SequenceDataset, batch_size: int, shuffle: bool, seed: int, workers: int) -> DataLoader:
-    generator = torch.Generator().manual_seed(seed) if shuffle else None
-    return DataLoader(
-        ds, batch_size=batch_size, shuffle=shuffle, generator=generator, num_workers=workers, collate_fn=collate_windows
-    )
-
-
 def _epoch(
     net: nn.Module,
-    train_ds: SequenceDataset,
+    loader: DataLoader,
     val_ds: SequenceDataset | None,
     config: TrainingConfig,
     optimizer: torch.optim.Optimizer,
     schedule: torch.optim.lr_scheduler.LRScheduler,
     epoch: int,
     device: torch.device,
-    workers: int,
     on_step: Callable[[StepProgress], None] | None,
 ) -> EpochRecord:
-    seed = epoch_seed(config.seed, epoch)
-    torch.manual_seed(seed)  # dropout
-    augmentations = torch.Generator().manual_seed(seed + 1)
-    loader = _loader(train_ds, config.batch_size, True, seed, workers)
+    torch.manual_seed(epoch_seed(config.seed, epoch, "dropout"))
+    augmentations = torch.Generator().manual_seed(epoch_seed(config.seed, epoch, "augment"))
     net.train()
     span = net.config.span
     sync = torch.cuda.synchronize if device.type == "cuda" else lambda: None
@@ -332,7 +362,7 @@ def evaluate_loss(net: nn.Module, ds: SequenceDataset, config: TrainingConfig, d
     was_training = net.training
     net.eval()
     total, count = 0.0, 0
-    for batch in _loader(ds, max(config.batch_size, 256), False, 0, 0):
+    for batch in DataLoader(ds, batch_size=max(config.batch_size, 256), collate_fn=collate_windows):
         target = window_target(batch["step_displacement"].to(device), net.config.span, config.direction)
         total += float(loss_of(net, batch["bscan"].to(device), target)) * len(target)
         count += len(target)

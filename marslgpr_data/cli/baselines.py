@@ -14,6 +14,7 @@ from ..errors import ConfigError, UsageError
 from ._common import app, note, quiet, say, stderr, stop
 
 MODEL_NAMES = ("gprformer", "wick")
+"""The names of ``baselines.models.MODELS`` (a test keeps them equal; importing it here would import torch)."""
 
 
 def read_config_file(path: Path) -> dict[str, Any]:
@@ -79,8 +80,8 @@ def train(
     """Train MODEL (gprformer or wick) on the train split of --data into the run directory --out.
 
     The config is the paper's unless --config changes keys of it (see docs/baselines.md for
-    every key); --epochs and --seed override the file. Part of the train split is held out
-    whole for validation (the config's val_sequences). Each epoch ends in a checkpoint
+    every key); --epochs and --seed override the file. Whole sequences of the train split are
+    held out for validation (the config's val_sequences; the end of a lone one). Each epoch ends in a checkpoint
     (checkpoints/epoch-NNNN.pt, with the full config) and a row of history.csv; run.json says
     the model, config, toolkit version, seed, device and every data file with its sha256.
     Ctrl-C stops at once; --resume continues from the last finished epoch, and on the CPU gives
@@ -95,6 +96,10 @@ def train(
     if workers < 0:
         raise UsageError(f"--workers must be at least 0, not {workers}")
     keep = None if keep_checkpoints == "all" else _whole("--keep-checkpoints", keep_checkpoints)
+    if epochs is not None and epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, not {epochs}")
+    if seed is not None and seed < 0:
+        raise UsageError(f"--seed must be at least 0, not {seed}")
     kind = model_kind(model)
     config = None
     if not resume or config_file or epochs is not None or seed is not None:
@@ -192,11 +197,12 @@ def evaluate(runs: tuple[Path, ...], data: Path, split: str, device: str, plots:
     """Score the trained RUNS on a split of --data, beside the rows that need no model.
 
     Each run predicts every window of the split (its last checkpoint) into
-    RUN/predictions/<sequence>.h5; the table of the paper (cumulative displacement RMSE per test
-    sequence, per site and over the split, and the per-step RMSE), with the wheel encoders,
+    RUN/predictions/SPLIT/<sequence>.h5; the table of the paper (cumulative displacement RMSE per
+    test sequence, per site and over the split, and the per-step RMSE), with the wheel encoders,
     calibrated wheels, the mean predictor and the oracle beside the runs and the paper's
-    published figures below, goes to RUN/evaluation/ of every run as displacement.md and .csv,
-    with PNG plots of the per-step and cumulative displacement of each sequence.
+    published figures below, goes to RUN/evaluation/SPLIT/ of every run as displacement.md and
+    .csv, with PNG plots of the per-step and cumulative displacement of each sequence. A run is
+    never scored on a sequence it trained or validated on.
     """
     from ..baselines.run_evaluation import EVALUATION, evaluate_runs
 
@@ -206,7 +212,7 @@ def evaluate(runs: tuple[Path, ...], data: Path, split: str, device: str, plots:
     table = evaluate_runs(runs, data, split=split, device=device, plots=plots, on_run=lambda p: note(f"predicting {p}"))
     say(table.to_markdown())
     for run in runs:
-        note(f"written: {run / EVALUATION}")
+        note(f"written: {run / EVALUATION / split}")
 
 
 @app.command()
