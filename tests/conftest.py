@@ -36,3 +36,16 @@ def h5_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     results = convert(raw, dest)
     assert all(r.status == "converted" for r in results), [r.message for r in results]
     return dest
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """The models of the baselines' tests are small: one CPU thread runs them fastest, and many
+    times faster than several threads on cores that other tests (xdist workers) keep busy.
+    Use with ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -30,12 +30,7 @@ WICK = WickConfig(
 """Tiny configs; Wick.*'s patches of 24 traces fit the tests' 40 s sequences (about 66 traces)."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

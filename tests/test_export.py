@@ -37,14 +37,7 @@ SMALL = {"samples": 24, "window": 5, "width": 16, "layers": 2, "heads": 2, "head
 """A GPRFormer small enough to export in a fraction of a second, for what the default size does not change."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """These models are small: one CPU thread runs them fastest, and many times faster than
-    several threads on cores that other tests (xdist workers) keep busy."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

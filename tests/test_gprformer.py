@@ -14,15 +14,7 @@ from marslgpr_data.baselines.config import field_kinds
 from marslgpr_data.baselines.gprformer import GPRFormer, GPRFormerConfig, SequencePool, parameter_count
 from marslgpr_data.errors import ConfigError, ParameterError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """These models are tiny: one CPU thread runs them fastest, and many times faster than
-    several threads on cores that other tests (xdist workers) keep busy."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def linear(n_in: int, n_out: int) -> int:

@@ -18,7 +18,19 @@ import marslgpr_data
 PACKAGE = Path(marslgpr_data.__file__).parent
 ROOT = "marslgpr_data"
 
-BASE = {"errors", "resources", "platform", "sensors", "topics", "checksums", "atomic", "interrupt", "words", "__init__"}
+BASE = {
+    "errors",
+    "resources",
+    "platform",
+    "sensors",
+    "topics",
+    "checksums",
+    "atomic",
+    "interrupt",
+    "words",
+    "figures",
+    "__init__",
+}
 """Imported by anything; they import only each other (the root ``__init__`` gives ``__version__``)."""
 LAYERS: dict[str, set[str]] = {
     "bags": BASE,

@@ -14,9 +14,10 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from marslgpr_data.cli import main
-from marslgpr_data.datasets.plot import NEEDS_MATPLOTLIB, PANELS, SAMPLE_PANELS, plot_sample, plot_sequence
+from marslgpr_data.datasets.plot import PANELS, SAMPLE_PANELS, plot_sample, plot_sequence
 from marslgpr_data.datasets.tracks import dead_reckon, masked_spans, slip_ratio
 from marslgpr_data.errors import DataError, ParameterError, UsageError
+from marslgpr_data.figures import NEEDS_MATPLOTLIB
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -27,12 +27,7 @@ TINY = GPRFormerConfig(
 """A GPRFormer small enough to train in a second, with dropout on (so the RNG matters)."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def weights(run_dir: Path) -> dict[str, torch.Tensor]:

@@ -281,7 +281,8 @@ class DisplacementTable:
         paper's figure) and ``displacement-<sequence>.png`` each; return the paths written.
         Each file is complete or absent (``OutputError``); without matplotlib, ``plots`` raises
         ``UsageError`` before anything is written."""
-        from .plots import plot_displacement, require_matplotlib
+        from ..figures import require_matplotlib
+        from .plots import plot_displacement
 
         if plots:
             require_matplotlib()

@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..atomic import write_atomically
-from ..errors import OutputError, ParameterError, UsageError
+from ..errors import OutputError, ParameterError
+from ..figures import figure as _figure
 from ..metrics import DisplacementResult
 from ..metrics.displacement import MM_PER_M
 
@@ -32,7 +33,6 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-NEEDS_MATPLOTLIB = "plotting needs matplotlib: pip install 'marslgpr-data[plot]'"
 REFERENCE = "Reference"
 PALETTE = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive")
 FLOOR_STYLE = {"color": "0.55", "linestyle": "--"}
@@ -53,25 +53,6 @@ class DisplacementCurves:
     """The reference step ending at each row (``aligned/displacement``, m)."""
     rows: Mapping[str, DisplacementResult]
     """Each method's scored steps (``DisplacementResult``), in drawing order."""
-
-
-def require_matplotlib() -> None:
-    """``UsageError`` naming the ``plot`` extra when matplotlib is not installed."""
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        raise UsageError(NEEDS_MATPLOTLIB) from None
-
-
-def _figure(figsize: tuple[float, float], dpi: float) -> Figure:
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError:
-        raise UsageError(NEEDS_MATPLOTLIB) from None
-    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
 
 
 def _broken(steps: np.ndarray, time: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

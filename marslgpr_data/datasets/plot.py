@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..atomic import write_atomically
-from ..errors import OutputError, ParameterError, UsageError
+from ..errors import OutputError, ParameterError
+from ..figures import figure as _figure
 from ..h5 import open_sequence
 from ..platform import Platform
 from ..words import plural
@@ -41,7 +42,6 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-NEEDS_MATPLOTLIB = "plotting needs matplotlib: pip install 'marslgpr-data[plot]'"
 PANELS = ("radargram", "radargram_filtered", "trajectory", "speed", "slip")
 """The label (``Axes.get_label()``) of each panel of ``plot_sequence``'s figure, in drawing order."""
 SAMPLE_PANELS = ("bscan", "displacement")
@@ -162,17 +162,6 @@ def _align(
 
 # ---------------------------------------------------------------------------------------------
 # Drawing
-
-
-def _figure(figsize: tuple[float, float], dpi: float) -> Figure:
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError:
-        raise UsageError(NEEDS_MATPLOTLIB) from None
-    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
 
 
 def _save(fig: Figure, out: str | Path, dpi: float) -> None:
