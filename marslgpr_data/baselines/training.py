@@ -193,9 +193,8 @@ def train(
         val_sequences=config.val_sequences,
         seed=config.seed,
         filters=config.filters,
-        num_workers=num_workers,
     )
-    dm.setup("fit")
+    dm.setup("fit")  # the DataModule's split of the train split (its loaders are not used: one is made below)
     train_ds, val_ds = dm.train, dm.val
     assert train_ds is not None
     if not len(train_ds):
