@@ -81,11 +81,12 @@ def train(
 
     The config is the paper's unless --config changes keys of it (see docs/baselines.md for
     every key); --epochs and --seed override the file. Whole sequences of the train split are
-    held out for validation (the config's val_sequences; the end of a lone one). Each epoch ends in a checkpoint
-    (checkpoints/epoch-NNNN.pt, with the full config) and a row of history.csv; run.json says
-    the model, config, toolkit version, seed, device and every data file with its sha256.
-    Ctrl-C stops at once; --resume continues from the last finished epoch, and on the CPU gives
-    the same weights as an uninterrupted run.
+    held out for validation (the config's val_sequences; the end of a lone one). Each epoch
+    ends in a checkpoint (checkpoints/epoch-NNNN.pt, with the full config) and a row of
+    history.csv; run.json says the model, config, toolkit version, seed, device and every data
+    file with its sha256. Ctrl-C stops after the current step, keeping the finished epochs;
+    --resume continues from the last of them, and on the CPU gives the same weights as an
+    uninterrupted run.
     """
     from ..baselines.models import model_kind
     from ..baselines.runs import open_run
