@@ -355,3 +355,37 @@ def test_the_config_file_reader_refuses_what_is_not_a_table(tmp_path: Path) -> N
     path.write_text("[1, 2]")
     with pytest.raises(ConfigError, match="table"):
         read_config_file(path)
+
+
+def test_ctrl_c_stops_training_promptly_and_keeps_the_finished_epochs(h5_world: Path, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "tiny.toml"
+    config.write_text("width = 16\nlayers = 1\nheads = 1\nmlp_ratio = 2.0\nhead_hidden = 8\nval_sequences = 1\n")
+    out = tmp_path / "run"
+    argv = ["train", "gprformer", "--data", str(h5_world), "--out", str(out), "--config", str(config)]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "marslgpr_data", *argv, "--epochs", "1000", "--device", "cpu"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoints" / "epoch-0002.pt").exists():
+        assert child.poll() is None and time.monotonic() < deadline, child.stderr.read() if child.stderr else ""
+        time.sleep(0.05)
+    child.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err[-2000:]
+    assert time.monotonic() - sent < 5.0, "Ctrl-C must stop within a step or two"
+    assert "Traceback" not in err and err.rstrip().endswith("interrupted"), err[-2000:]
+    assert "--resume" in err
+    run = open_run(out)
+    assert run.last_epoch() >= 2 and [r.epoch for r in run.history] == list(range(1, run.last_epoch() + 1))
+    assert not [p for p in (out / "checkpoints").iterdir() if not p.name.startswith("epoch-")]
+    run.load_checkpoint()  # the last one is whole
