@@ -3,9 +3,12 @@ plots of ``datasets`` and of ``baselines``; without it, one line says which extr
 
 from __future__ import annotations
 
+import io
+from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import UsageError
+from .atomic import write_atomically
+from .errors import OutputError, UsageError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -31,3 +34,15 @@ def figure(figsize: tuple[float, float], dpi: float) -> Figure:
     fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def save_png(fig: Figure, out: str | Path, dpi: float) -> Path:
+    """Write ``fig`` as the PNG ``out``, whole or not at all (``OutputError`` naming it); its path."""
+    target = Path(out)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    try:
+        write_atomically(target, buffer.getvalue())
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot write the picture ({exc.strerror or exc})") from None
+    return target

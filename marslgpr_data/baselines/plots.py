@@ -15,7 +15,6 @@ figures are drawn on its Agg canvas, never through ``pyplot``, so no display is 
 
 from __future__ import annotations
 
-import io
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,9 +22,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..atomic import write_atomically
-from ..errors import OutputError, ParameterError
+from ..errors import ParameterError
 from ..figures import figure as _figure
+from ..figures import save_png
 from ..metrics import DisplacementResult
 from ..metrics.displacement import MM_PER_M
 
@@ -136,12 +135,4 @@ def displacement_figure(curves: Sequence[DisplacementCurves], dpi: float = 110) 
 
 def plot_displacement(out: str | Path, curves: Sequence[DisplacementCurves], dpi: float = 110) -> Path:
     """Draw ``curves`` (``displacement_figure``) into the PNG ``out``, atomically; return its path."""
-    target = Path(out)
-    fig = displacement_figure(curves, dpi)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi)
-    try:
-        write_atomically(target, buffer.getvalue())
-    except OSError as exc:
-        raise OutputError(f"{target}: cannot write the picture ({exc.strerror or exc})") from None
-    return target
+    return save_png(displacement_figure(curves, dpi), out, dpi)

@@ -20,7 +20,6 @@ docs/plot.md says how each panel is computed.
 
 from __future__ import annotations
 
-import io
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -29,9 +28,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..atomic import write_atomically
-from ..errors import OutputError, ParameterError
+from ..errors import ParameterError
 from ..figures import figure as _figure
+from ..figures import save_png
 from ..h5 import open_sequence
 from ..platform import Platform
 from ..words import plural
@@ -162,16 +161,6 @@ def _align(
 
 # ---------------------------------------------------------------------------------------------
 # Drawing
-
-
-def _save(fig: Figure, out: str | Path, dpi: float) -> None:
-    target = Path(out)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi)
-    try:
-        write_atomically(target, buffer.getvalue())
-    except OSError as exc:
-        raise OutputError(f"{target}: cannot write the picture ({exc.strerror or exc})") from None
 
 
 def _note(ax: Axes, text: str) -> None:
@@ -430,7 +419,7 @@ def plot_sequence(
         ax_speed.set_xlim(0.0, float(c.gpr_stamps[-1] - t0))
 
     if out is not None:
-        _save(fig, out, dpi)
+        save_png(fig, out, dpi)
     return fig
 
 
@@ -522,5 +511,5 @@ def plot_sample(
         title = "  ·  ".join(parts) or "one window"
     fig.suptitle(title, fontsize=11)
     if out is not None:
-        _save(fig, out, dpi)
+        save_png(fig, out, dpi)
     return fig
