@@ -204,7 +204,9 @@ def test_ctrl_c_stops_a_conversion_promptly_and_cleanly(raw: Path, tmp_path: Pat
     assert time.monotonic() - sent < 3.0, "Ctrl-C must stop within a second or two"
     assert err.rstrip().endswith("interrupted") and "Traceback" not in err, err[-2000:]
     assert _leftovers(dest) == []
-    assert len(_complete_outputs_are_valid(dest)) < 3
+    done = _complete_outputs_are_valid(dest)  # what was written is whole and valid, whenever the signal came
+    if delay_s == 0.0:  # at once: not everything was converted (later, on a fast machine, it may have been)
+        assert len(done) < 3
 
 
 def test_ctrl_c_stops_parallel_workers_without_tracebacks(raw: Path, tmp_path: Path) -> None:
