@@ -7,7 +7,7 @@
                                 the seed, the device, and each data file with its sha256 and role
       history.csv               one row per finished epoch: losses, learning rate, time, where it went
       checkpoints/epoch-NNNN.pt weights, optimizer and schedule after epoch NNNN (the last few kept)
-      predictions/, evaluation/ written by ``evaluate``;  model.onnx by ``export --onnx``
+      predictions/SPLIT/, evaluation/SPLIT/ written by ``evaluate``; model.onnx by ``export --onnx``
 
 A checkpoint is written whole or not at all (a temporary file, then a rename), so a run
 stopped at any moment resumes from its last finished epoch.
