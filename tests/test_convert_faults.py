@@ -29,9 +29,10 @@ CLI = [sys.executable, "-c", "import sys; from marslgpr_data.cli import main; sy
 
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Three 40 s ROS1 sequences: long enough that a signal lands while one is converting."""
+    """Three 60 s ROS1 sequences: long enough that a signal sent up to 0.7 s after the lock
+    lands while one is converting, on a quiet machine too (all three take about 2 s)."""
     root = tmp_path_factory.mktemp("faults") / "raw"
-    synthesize(root, sequences=3, sites=["wash"], config=SynthConfig(duration_s=40.0), seed=31)
+    synthesize(root, sequences=3, sites=["wash"], config=SynthConfig(duration_s=60.0), seed=31)
     return root
 
 
@@ -191,7 +192,7 @@ def test_a_second_run_into_the_same_destination_is_refused(
 # --- Ctrl-C and kill -9 -------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 0.3, 0.7, 1.2, 2.0])
+@pytest.mark.parametrize("delay_s", [0.0, 0.3, 0.7])
 def test_ctrl_c_stops_a_conversion_promptly_and_cleanly(raw: Path, tmp_path: Path, delay_s: float) -> None:
     dest = tmp_path / "h5"
     child = _start(["convert", str(raw), str(dest)])
@@ -204,9 +205,7 @@ def test_ctrl_c_stops_a_conversion_promptly_and_cleanly(raw: Path, tmp_path: Pat
     assert time.monotonic() - sent < 3.0, "Ctrl-C must stop within a second or two"
     assert err.rstrip().endswith("interrupted") and "Traceback" not in err, err[-2000:]
     assert _leftovers(dest) == []
-    done = _complete_outputs_are_valid(dest)  # what was written is whole and valid, whenever the signal came
-    if delay_s == 0.0:  # at once: not everything was converted (later, on a fast machine, it may have been)
-        assert len(done) < 3
+    assert len(_complete_outputs_are_valid(dest)) < 3
 
 
 def test_ctrl_c_stops_parallel_workers_without_tracebacks(raw: Path, tmp_path: Path) -> None:
