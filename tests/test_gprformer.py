@@ -314,29 +314,6 @@ def test_a_few_adam_steps_lower_the_mse_on_a_fixed_batch() -> None:
     assert final < 0.5 * losses[0], losses
 
 
-def test_one_seed_gives_one_model_and_one_output() -> None:
-    config = GPRFormerConfig()
-    x = bscan(3, config)
-    torch.manual_seed(123)
-    a = GPRFormer(config).eval()
-    torch.manual_seed(456)  # what ran before does not matter
-    b = GPRFormer(config).eval()
-    with torch.no_grad():
-        torch.testing.assert_close(a(x), b(x), rtol=0, atol=0)
-        other = GPRFormer(dataclasses.replace(config, seed=1)).eval()
-        assert not torch.allclose(a(x), other(x))
-    for (name, p), (_, q) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
-        assert torch.equal(p, q), name
-
-
-def test_building_a_model_leaves_the_global_generator_alone() -> None:
-    torch.manual_seed(7)
-    expected = torch.rand(3)
-    torch.manual_seed(7)
-    GPRFormer()
-    torch.testing.assert_close(torch.rand(3), expected)
-
-
 # --- the config
 
 

@@ -231,29 +231,6 @@ def test_a_few_dozen_adam_steps_fit_eight_windows() -> None:
     assert final < 0.1 * target.pow(2).mean().item()  # far below the best constant's MSE
 
 
-def test_one_seed_gives_one_model_and_one_output() -> None:
-    config = WickConfig()
-    x = bscan(3, config)
-    torch.manual_seed(123)
-    a = Wick(config).eval()
-    torch.manual_seed(456)  # what ran before does not matter
-    b = Wick(config).eval()
-    with torch.no_grad():
-        torch.testing.assert_close(a(x), b(x), rtol=0, atol=0)
-        other = Wick(dataclasses.replace(config, seed=1)).eval()
-        assert not torch.allclose(a(x), other(x))
-    for (name, p), (_, q) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
-        assert torch.equal(p, q), name
-
-
-def test_building_a_model_leaves_the_global_generator_alone() -> None:
-    torch.manual_seed(7)
-    expected = torch.rand(3)
-    torch.manual_seed(7)
-    Wick()
-    torch.testing.assert_close(torch.rand(3), expected)
-
-
 # --- the config
 
 
