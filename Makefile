@@ -23,17 +23,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 venv: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	rm -rf $(DEMO_DIR)
-	$(BIN)/marslgpr-data synth $(DEMO_DIR)/raw --sequences 2 --duration 60 --format all
-	@echo "--- raw bags written (see $(DEMO_DIR)/raw/manifest.json):"
-	@find $(DEMO_DIR)/raw -type f -not -name '.*' | sort
-	$(BIN)/marslgpr-data convert $(DEMO_DIR)/raw $(DEMO_DIR)/h5
-	$(BIN)/marslgpr-data validate $(DEMO_DIR)/h5
-	$(BIN)/marslgpr-data info $$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1)
-	first=$$(ls $(DEMO_DIR)/h5/*.h5 | head -n 1); \
-	$(BIN)/marslgpr-data plot "$$first" --out "$(DEMO_DIR)/$$(basename "$$first" .h5).png"
-	$(BIN)/python -c "from marslgpr_data import SequenceDataset; ds = SequenceDataset('$(DEMO_DIR)/h5', split='train'); \
-	s = ds[0]; print(f'{len(ds)} training windows; first: bscan {tuple(s[\"bscan\"].shape)}, displacement {float(s[\"displacement\"]):.3f} m')"
+	$(BIN)/marslgpr-data demo --out $(DEMO_DIR)
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -n auto --dist loadfile -q

@@ -20,25 +20,15 @@ def _examples() -> list[str]:
     return [b for b in blocks if DEMO_ROOT in b]
 
 
-def _demo_commands() -> list[list[str]]:
-    """The `marslgpr-data synth` and `convert` lines of the Makefile's demo recipe, as arguments."""
-    makefile = (DOC.parents[1] / "Makefile").read_text()
-    recipe = makefile[makefile.index("\ndemo:") :].split("\n\n", 1)[0]
-    commands = []
-    for line in recipe.splitlines():
-        words = line.strip().replace("$(DEMO_DIR)", "demo-out").split()
-        if words[:1] == ["$(BIN)/marslgpr-data"] and words[1] in ("synth", "convert"):
-            commands.append(words[1:])
-    return commands
-
-
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The directory `make demo` runs in, holding what it leaves in demo-out/: the Makefile's own
-    `synth` and `convert` lines, run through the CLI's entry point."""
+    """The directory `make demo` runs in, holding the bags and converted files it leaves in
+    demo-out/: the `synth` and `convert` command lines the demo runs (`--quick`'s world), run
+    through the CLI's entry point."""
     from marslgpr_data.cli import main
+    from marslgpr_data.cli.report import demo_commands
 
-    commands = _demo_commands()
+    commands = demo_commands(Path("demo-out"), quick=True)
     assert [c[0] for c in commands] == ["synth", "convert"], commands
     cwd = tmp_path_factory.mktemp("make-demo")
     with contextlib.chdir(cwd):

@@ -42,7 +42,9 @@ LAYERS: dict[str, set[str]] = {
     "datasets": BASE | {"h5", "catalogue"},
     "metrics": BASE,
     "baselines": BASE | {"h5", "catalogue", "datasets", "metrics"},
-    "cli": BASE | {"bags", "h5", "catalogue", "convert", "synth", "download", "datasets", "metrics", "baselines"},
+    "report": BASE | {"h5", "catalogue", "datasets", "metrics", "baselines"},
+    "cli": BASE
+    | {"bags", "h5", "catalogue", "convert", "synth", "download", "datasets", "metrics", "baselines", "report"},
     "__main__": {"cli"},
     "__init__": BASE | {"datasets"},  # only inside __getattr__: ``marslgpr_data.SequenceDataset`` on first use
 }

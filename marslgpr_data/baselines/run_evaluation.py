@@ -71,7 +71,7 @@ def evaluate_runs(
                 "score a run only on sequences it has not seen"
             )
     sites = _sites(known)
-    titles = _titles(runs)
+    titles = run_titles(runs)
     rows: list[RunRow] = []
     for run, title in zip(runs, titles, strict=True):
         if on_run is not None:
@@ -101,7 +101,7 @@ def evaluate_runs(
     return table
 
 
-def _titles(runs: Sequence[Run]) -> list[str]:
+def run_titles(runs: Sequence[Run]) -> list[str]:
     """Each run's row name: the model's title, with the run directory where titles repeat (its
     path where names repeat too)."""
     titles = [r.kind.title for r in runs]

@@ -24,7 +24,7 @@ import click
 
 from .. import interrupt
 from ..errors import MarsLGPRError, ParameterError
-from . import baselines, convert, download, plot, synth  # noqa: F401  (each module registers its commands)
+from . import baselines, convert, download, plot, report, synth  # noqa: F401  (each module registers its commands)
 from ._common import add_verbosity, app, error, flag_for, invoked_command, stderr
 
 __all__ = ["app", "main"]

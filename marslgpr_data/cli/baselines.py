@@ -45,6 +45,43 @@ def _progress() -> Progress:
     )
 
 
+class TrainingDisplay:
+    """A training's progress bar (epoch, loss, learning rate, windows/s, time left) and a line
+    an epoch saying where its time went; ``on_step``/``on_epoch`` are ``train``'s callbacks."""
+
+    def __init__(self) -> None:
+        self.progress = _progress()
+        self.task: Any = None
+
+    def on_step(self, p: Any) -> None:
+        if self.task is None:
+            self.progress.start()
+            self.task = self.progress.add_task("", total=p.steps * (p.epochs - p.epoch + 1), loss="-", lr="-", rate="-")
+        self.progress.update(
+            self.task,
+            advance=1,
+            description=f"epoch {p.epoch}/{p.epochs}",
+            loss=f"{p.loss:.3g}",
+            lr=f"{p.learning_rate:.2g}",
+            rate=f"{p.windows_per_s:,.0f}",
+        )
+
+    def on_epoch(self, r: Any) -> None:
+        if quiet():
+            return
+        val = "" if r.val_loss is None else f", validation loss {r.val_loss:.4g}"
+        self.progress.console.print(
+            f"epoch {r.epoch}: training loss {r.train_loss:.4g}{val} ({r.seconds:.1f} s, "
+            f"{r.windows_per_s:,.0f} windows/s; data {r.data_s:.1f} s, forward {r.forward_s:.1f} s, "
+            f"backward {r.backward_s:.1f} s)",
+            markup=False,
+            highlight=False,
+        )
+
+    def stop(self) -> None:
+        stop(self.progress)
+
+
 @app.command()
 @click.argument("model", type=click.Choice(MODEL_NAMES))
 @click.option("--data", required=True, type=click.Path(path_type=Path), help="Directory of converted .h5 sequences.")
@@ -110,37 +147,12 @@ def train(
             config = kind.configure(table, epochs=epochs, seed=seed)
         except ConfigError as exc:
             raise ConfigError(f"{config_file}: {exc}" if config_file else str(exc)) from None
-    progress = _progress()
-    task: list[Any] = []
-
-    def on_step(p: Any) -> None:
-        if not task:
-            progress.start()
-            total = p.steps * (p.epochs - p.epoch + 1)
-            task.append(progress.add_task("", total=total, loss="-", lr="-", rate="-"))
-        progress.update(
-            task[0],
-            advance=1,
-            description=f"epoch {p.epoch}/{p.epochs}",
-            loss=f"{p.loss:.3g}",
-            lr=f"{p.learning_rate:.2g}",
-            rate=f"{p.windows_per_s:,.0f}",
-        )
-
+    display = TrainingDisplay()
     trained: list[int] = []
 
     def on_epoch(r: Any) -> None:
         trained.append(r.epoch)
-        if quiet():
-            return
-        val = "" if r.val_loss is None else f", validation loss {r.val_loss:.4g}"
-        progress.console.print(
-            f"epoch {r.epoch}: training loss {r.train_loss:.4g}{val} ({r.seconds:.1f} s, "
-            f"{r.windows_per_s:,.0f} windows/s; data {r.data_s:.1f} s, forward {r.forward_s:.1f} s, "
-            f"backward {r.backward_s:.1f} s)",
-            markup=False,
-            highlight=False,
-        )
+        display.on_epoch(r)
 
     try:
         run = train_model(
@@ -152,11 +164,11 @@ def train(
             resume=resume,
             keep_checkpoints=keep,
             num_workers=workers,
-            on_step=on_step,
+            on_step=display.on_step,
             on_epoch=on_epoch,
         )
     except KeyboardInterrupt:
-        stop(progress)
+        display.stop()
         if (out / "run.json").is_file():
             note(
                 f"stopped; the finished epochs are kept: continue with `marslgpr-data train {model} "
@@ -164,7 +176,7 @@ def train(
             )
         raise
     finally:
-        stop(progress)
+        display.stop()
     last = run.history[-1] if run.history else None
     if not trained:
         note(f"nothing to do: {out} has finished all {run.config.epochs} epochs")

@@ -1,0 +1,192 @@
+"""`marslgpr-data reproduce` and `demo`: the paper's experiments in one report, and the whole
+chain (synthesize, convert, train, evaluate, EKF, report) on a small synthetic world."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..errors import UsageError
+from ._common import app, note, quiet, say, stderr
+from .baselines import TrainingDisplay, read_config_file
+
+DEMO_SIZES: dict[str, dict[str, Any]] = {
+    "quick": {"sequences": 8, "duration": 150.0, "gprformer_epochs": 4, "wick_epochs": 2},
+    "full": {"sequences": 16, "duration": 300.0, "gprformer_epochs": 10, "wick_epochs": 4},
+}
+"""The demo's synthetic world and training: two or four sequences a site, one a site for the test split."""
+DEMO_GPRFORMER = {"direction": "magnitude", "learning_rate": 3e-4, "lr_warmup_steps": 20}
+"""The demo's GPRFormer training (the sign of motion from the encoders: a B-scan looks the same
+driven backwards; a higher rate than the paper's, for a training of minutes)."""
+
+
+def demo_commands(out: Path, quick: bool, seed: int = 2026) -> list[list[str]]:
+    """The ``synth`` and ``convert`` command lines the demo runs (its raw bags into OUT/raw, the
+    converted files into OUT/h5; the last four sequences, one a site, are the test split)."""
+    size = DEMO_SIZES["quick" if quick else "full"]
+    return [
+        [
+            "synth",
+            str(out / "raw"),
+            *("--sequences", str(size["sequences"]), "--duration", str(size["duration"])),
+            *("--seed", str(seed), "--test-sequences", "4"),
+        ],
+        ["convert", str(out / "raw"), str(out / "h5")],
+    ]
+
+
+def _run_reproduce(data: Path, out: Path, **kwargs: Any) -> Any:
+    from ..report import Callbacks, reproduce
+
+    display: list[Any] = []
+
+    def stage(what: str) -> None:
+        for d in display:
+            d.stop()
+        display.clear()
+        note(f"== {what}")
+        if what.startswith("training"):
+            display.append(TrainingDisplay())
+
+    def step(p: Any) -> None:
+        if display:
+            display[0].on_step(p)
+
+    def epoch(r: Any) -> None:
+        if display:
+            display[0].on_epoch(r)
+
+    try:
+        return reproduce(data, out, callbacks=Callbacks(stage, step, epoch), **kwargs)
+    except KeyboardInterrupt:
+        note(f"stopped; the finished epochs of every run are kept in {out / 'runs'}: the same command resumes")
+        raise
+    finally:
+        for d in display:
+            d.stop()
+
+
+def _summary(report: Any) -> None:
+    if quiet():
+        return
+    table = report.trajectories
+    columns = table.site_columns
+    stderr.print("EKF RMSE ATE (m), aligned in yaw:", markup=False, highlight=False)
+    for column in columns:
+        figures = ", ".join(f"{m}: {table.ate_m(m, column):.3f}" for m in table.methods)
+        stderr.print(f"  {column.label}: {figures}", markup=False, highlight=False)
+
+
+@app.command()
+@click.argument("data", type=click.Path(path_type=Path))
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="Report directory to write.")
+@click.option(
+    "--runs", "run_dirs", multiple=True, type=click.Path(path_type=Path), help="A trained run to use (repeatable)."
+)
+@click.option("--epochs", type=int, help="Epochs of every model trained (default: each config's, the paper's).")
+@click.option(
+    "--config",
+    "config_files",
+    multiple=True,
+    type=(click.Choice(["gprformer", "wick"]), click.Path(path_type=Path)),
+    metavar="MODEL FILE",
+    help="A TOML or JSON table of config keys for MODEL's training (repeatable).",
+)
+@click.option("--ablations", is_flag=True, help="Also train and score the paper's ablation (Table V).")
+@click.option(
+    "--sweep", "sweeps", multiple=True, type=click.Choice(["alpha", "k"]), help="Also run a sweep (Figs. 7, 8)."
+)
+@click.option("--ekf-config", type=click.Path(path_type=Path), help="A TOML file of EKF settings (docs/ekf.md).")
+@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda (training).")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Also draw the PNGs (needs matplotlib).")
+def reproduce(
+    data: Path,
+    out: Path,
+    run_dirs: tuple[Path, ...],
+    epochs: int | None,
+    config_files: tuple[tuple[str, Path], ...],
+    ablations: bool,
+    sweeps: tuple[str, ...],
+    ekf_config: Path | None,
+    device: str,
+    plots: bool,
+) -> None:
+    """Reproduce the paper's experiments on the converted sequences in DATA into --out.
+
+    Trains Wick.* and GPRFormer on the train split (unless --runs gives trained runs; runs go to
+    OUT/runs/ and a second call reuses the finished ones and resumes the others), scores every
+    run on the test split beside the wheel encoders and the oracle, runs the EKF with the
+    encoders and IMU alone and with each model's GPR displacements, times the models, and
+    writes OUT/index.md, which links every table (Markdown and CSV, the paper's published
+    figures beside) and picture. See docs/reproduce.md.
+    """
+    from ..baselines.ekf import EKFConfig
+
+    if not data.exists():
+        raise UsageError(f"{data}: no such directory of converted sequences")
+    for run in run_dirs:
+        if not run.exists():
+            raise UsageError(f"{run}: no such run directory")
+    if epochs is not None and epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, not {epochs}")
+    configs = {model: read_config_file(path) for model, path in config_files}
+    ekf = EKFConfig.load(ekf_config) if ekf_config else None
+    report = _run_reproduce(
+        data,
+        out,
+        runs=run_dirs,
+        epochs=epochs,
+        configs=configs,
+        ablations=ablations,
+        sweeps=sweeps,
+        ekf_config=ekf,
+        device=device,
+        plots=plots,
+    )
+    _summary(report)
+    say(str(report.index))
+
+
+@app.command()
+@click.option(
+    "--out", default=Path("demo-out"), show_default=True, type=click.Path(path_type=Path), help="Where to write."
+)
+@click.option("--quick", is_flag=True, help="A smaller world and shorter training (about 2 minutes).")
+@click.option("--seed", default=2026, show_default=True, help="Seed of the synthetic world.")
+@click.pass_context
+def demo(ctx: click.Context, out: Path, quick: bool, seed: int) -> None:
+    """Run the whole chain on a small synthetic Mars-analog world, and write the report.
+
+    Synthesizes raw ROS1 bags of the four sites into OUT/raw, converts them into OUT/h5, trains
+    GPRFormer and Wick.* briefly, evaluates them against the wheel encoders, runs the EKF with
+    and without the GPR, and writes OUT/report/index.md. Under 10 minutes on 2 CPU cores
+    (--quick: about 2). OUT is replaced.
+    """
+    import shutil
+
+    size = DEMO_SIZES["quick" if quick else "full"]
+    started = time.perf_counter()
+    if out.exists():
+        if not (out / "raw" / "manifest.json").exists() and any(out.iterdir()):
+            raise UsageError(f"{out}: exists and is not a demo's directory; give another --out")
+        shutil.rmtree(out)
+    for args in demo_commands(out, quick, seed):
+        note(f"== marslgpr-data {' '.join(args)}")
+        command = app.commands[args[0]]
+        with command.make_context(args[0], args[1:], parent=ctx) as sub:
+            command.invoke(sub)
+    report = _run_reproduce(
+        out / "h5",
+        out / "report",
+        configs={
+            "gprformer": {**DEMO_GPRFORMER, "epochs": size["gprformer_epochs"]},
+            "wick": {"epochs": size["wick_epochs"]},
+        },
+        device="cpu",
+    )
+    _summary(report)
+    note(f"demo finished in {time.perf_counter() - started:.0f} s; the report: {report.index}")
+    say(str(report.index))
