@@ -91,7 +91,7 @@ PUBLISHED: tuple[PublishedTable, ...] = (
         ),
     ),
 )
-"""The paper's Table II as printed (marslgpr-paper.tex, ``table:rmse-comp``)."""
+"""The paper's Table II as printed (its ``table:rmse-comp``)."""
 
 
 @dataclass(frozen=True, eq=False)

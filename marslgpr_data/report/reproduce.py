@@ -243,21 +243,19 @@ def _bscan_picture(data: Path, path: Path) -> Path:
     )
 
 
-def _headline(table: DisplacementTable, trajectories: TrajectoryTable) -> list[str]:
-    """Per site: the EKF's ATE without and with each model's displacements, then each row's
-    cumulative displacement RMSE."""
+def _ekf_headline(trajectories: TrajectoryTable) -> list[str]:
+    """Per site: the EKF's ATE without and with each model's displacements."""
     lines = ["| Site | " + " | ".join(trajectories.methods) + " |", "|---|" + "---:|" * len(trajectories.methods)]
     for column in trajectories.site_columns:
         figures = [f"{trajectories.ate_m(m, column):.3f}" for m in trajectories.methods]
         lines.append(f"| {column.label} | " + " | ".join(figures) + " |")
+    return lines
+
+
+def _displacement_headline(table: DisplacementTable) -> list[str]:
+    """Each row's cumulative displacement RMSE per site and over all."""
     pooled = [c for c in table.columns if c.kind != "sequence"]
-    lines += [
-        "",
-        "## Headline: cumulative displacement RMSE (mm) per site",
-        "",
-        "| Method | " + " | ".join(c.label for c in pooled) + " |",
-        "|---|" + "---:|" * len(pooled),
-    ]
+    lines = ["| Method | " + " | ".join(c.label for c in pooled) + " |", "|---|" + "---:|" * len(pooled)]
     for method in table.methods:
         cells = [table.cell(method, c) for c in pooled]
         lines.append(f"| {method} | " + " | ".join(f"{c.rmse_mm:.1f}" if c.steps else "-" for c in cells) + " |")
@@ -294,11 +292,15 @@ def _index(
         "",
         "## Headline: EKF RMSE ATE (m) per site",
         "",
-        *_headline(table, trajectories),
+        *_ekf_headline(trajectories),
         "",
         f"The first column is the paper's baseline ({wheels}); the others add each model's GPR displacements "
-        f"({', '.join(best)}). The oracle row feeds the EKF the true window displacements: the best a GPR "
+        f"({', '.join(best)}). The oracle's are the true window displacements: the best a GPR "
         "measurement could do with this filter.",
+        "",
+        "## Headline: cumulative displacement RMSE (mm) per site",
+        "",
+        *_displacement_headline(table),
         "",
         "On synthetic data these figures show that the toolkit and the methods work as designed (the data "
         "pipeline, the models, the filter and the metrics); they are not evidence about Mars or about the "
