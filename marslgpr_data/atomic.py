@@ -13,7 +13,7 @@ import re
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import BusyError, UsageError
+from .errors import BusyError, OutputError, UsageError
 
 _PARTIAL = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.partial$")
 
@@ -88,6 +88,17 @@ def write_atomically(target: Path, data: bytes | memoryview) -> None:
         tmp.unlink(missing_ok=True)
         raise
     fsync_directory(target.parent)
+
+
+def write_text(path: Path, text: str) -> Path:
+    """``write_atomically`` for a text output (its directory made): whole or absent, an
+    ``OutputError`` naming it where it cannot be written; its path."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomically(path, text.encode())
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    return path
 
 
 @contextlib.contextmanager

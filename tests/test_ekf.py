@@ -364,8 +364,9 @@ def test_a_run_gives_one_state_per_gpr_stamp_from_the_reference_start(sand: Path
     assert trajectory.streams == ("wheels", "imu") and trajectory.sequence == sand.stem
     np.testing.assert_array_equal(trajectory.stamps, stamps)
     assert trajectory.position.shape == (stamps.size, 2) and trajectory.covariance.shape == (stamps.size, 3, 3)
-    np.testing.assert_allclose(trajectory.position[0], reference[first], atol=1e-6)  # the filter starts there
-    assert trajectory.yaw[0] == pytest.approx(wrap_angle(yaw[first]), abs=1e-3)
+    np.testing.assert_allclose(trajectory.position[first], reference[first], atol=1e-6)  # the filter starts there
+    assert trajectory.yaw[first] == pytest.approx(wrap_angle(yaw[first]), abs=1e-3)
+    assert np.isnan(trajectory.position[:first]).all()
     assert np.all(np.linalg.eigvalsh(trajectory.covariance) > 0)
     # The 50 Hz wheels and 200 Hz IMU, averaged at the default 10 Hz, all fused (no gate).
     duration = stamps[-1] - stamps[0]
@@ -375,6 +376,26 @@ def test_a_run_gives_one_state_per_gpr_stamp_from_the_reference_start(sand: Path
     # Dead reckoning on sand: the wheels overstate the distance, but the rover went somewhere near.
     moved = np.linalg.norm(reference[valid][-1] - reference[first])
     assert 0 < _final_error(sand, trajectory.position) < moved
+
+
+def test_a_reference_that_starts_late_starts_the_filter_there(sand: Path, tmp_path: Path) -> None:
+    """The start pose and the IMU's heading are taken at the same stamp: the reference's first."""
+    import shutil
+
+    import h5py
+
+    late = tmp_path / sand.name
+    shutil.copy(sand, late)
+    with h5py.File(late, "r+") as f:
+        f["aligned/valid"][:20] = False
+    trajectory, whole = run_ekf(late), run_ekf(sand)
+    reference, _ = _reference(late)
+    assert np.isnan(trajectory.position[:20]).all() and np.isnan(trajectory.yaw[:20]).all()
+    np.testing.assert_allclose(trajectory.position[20], reference[20], atol=1e-6)
+    with open_sequence(late) as f:
+        assert trajectory.yaw[20] == pytest.approx(wrap_angle(f.read("aligned/yaw")[20]), abs=1e-3)
+    # from there on it is a run from that pose, not the whole run shifted
+    assert not np.allclose(trajectory.position[20:], whole.position[20:])
 
 
 def test_the_oracle_gpr_beats_the_slipping_wheels(sand: Path, oracle_predictions: WindowPredictions) -> None:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from marslgpr_data.cli import main
-from marslgpr_data.errors import ParameterError
+from marslgpr_data.errors import ParameterError, UsageError
 from marslgpr_data.report import ekf_method, reproduce
 from marslgpr_data.report.ablations import ABLATIONS, ablation_markdown, sweep_markdown, variants
 from marslgpr_data.report.published import PUBLISHED_ALPHA, PUBLISHED_K
@@ -86,7 +86,7 @@ def test_a_second_reproduce_reuses_the_finished_runs(demo: Path, tmp_path: Path)
     runs = demo / "report" / "runs"
     before = {p: p.stat().st_mtime_ns for p in runs.rglob("checkpoints/*.pt")}
     assert len(before) >= 2
-    report = reproduce(demo / "h5", demo / "report", plots=False, configs=_demo_configs())
+    report = reproduce(demo / "h5", demo / "report", configs=_demo_configs())
     assert {p: p.stat().st_mtime_ns for p in runs.rglob("checkpoints/*.pt")} == before
     assert set(report.runs) == {"Wick.*", "GPRFormer"}
     # given as --runs, the same runs make the same EKF table in another report directory
@@ -103,6 +103,25 @@ def test_a_second_reproduce_reuses_the_finished_runs(demo: Path, tmp_path: Path)
     for s in a.sequences:
         one = a.results[method][s]
         assert one.trajectory.stamps.size == one.reference.shape[0]
+
+
+def test_reproduce_refuses_a_run_of_another_config_naming_it(demo: Path) -> None:
+    configs = _demo_configs()
+    configs["wick"] = {"epochs": 3}
+    with pytest.raises(UsageError, match=r"epochs=2 \(not 3\).*runs/wick: remove it"):
+        reproduce(demo / "h5", demo / "report", plots=False, configs=configs)
+
+
+def test_the_demo_refuses_a_directory_it_did_not_make(tmp_path: Path, capsys) -> None:
+    mine = tmp_path / "work"
+    (mine / "raw").mkdir(parents=True)
+    (mine / "raw" / "manifest.json").write_text("{}")
+    (mine / "notes.txt").write_text("keep me")
+    assert main(["demo", "--quick", "--out", str(mine)]) == 2
+    assert "not made by a demo" in capsys.readouterr().err
+    assert (mine / "notes.txt").read_text() == "keep me"
+    (tmp_path / "a-file").write_text("x")
+    assert main(["demo", "--quick", "--out", str(tmp_path / "a-file")]) == 2
 
 
 def _demo_configs() -> dict[str, dict[str, object]]:

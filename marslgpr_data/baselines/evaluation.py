@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..atomic import write_atomically
+from ..atomic import write_text
 from ..catalogue import Catalogue
 from ..errors import DataError, OutputError, ParameterError
 from ..h5 import SequenceFile, open_sequence
@@ -291,9 +291,12 @@ class DisplacementTable:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputError(f"{out}: cannot create the directory ({exc.strerror or exc})") from None
-        written = [_write(out / "displacement.md", self.to_markdown()), _write(out / "displacement.csv", self.to_csv())]
+        written = [
+            write_text(out / "displacement.md", self.to_markdown()),
+            write_text(out / "displacement.csv", self.to_csv()),
+        ]
         if self.calibration:
-            written.append(_write(out / "calibration.csv", self.calibration_csv()))
+            written.append(write_text(out / "calibration.csv", self.calibration_csv()))
         if plots:
             curves = [self.curves(s.name) for s in self.sequences]
             written.append(plot_displacement(out / "displacement.png", curves))
@@ -320,14 +323,6 @@ def _mm(value: float) -> str:
 def _safe(name: str) -> str:
     """A sequence name as a file name (CMU-GPR's ``A.1`` stays; a path separator does not)."""
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
-
-
-def _write(path: Path, text: str) -> Path:
-    try:
-        write_atomically(path, text.encode())
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
 
 
 def _calibration_markdown(results: Mapping[str, CalibrationResult]) -> list[str]:

@@ -38,7 +38,33 @@ def demo_commands(out: Path, quick: bool, seed: int = 2026) -> list[list[str]]:
     ]
 
 
-def _run_reproduce(data: Path, out: Path, **kwargs: Any) -> Any:
+DEMO_MARK = ".marslgpr-demo"
+"""The file by which a directory says a demo made it, so a second demo may clear it."""
+DEMO_PARTS = ("raw", "h5", "report")
+
+
+def _clear_demo_dir(out: Path) -> None:
+    """Make ``out`` an empty demo directory: a new or empty one, or one an earlier demo made
+    (its ``DEMO_MARK``), of which only the demo's own parts are removed. Anything else is
+    refused, so that a demo never deletes a user's files."""
+    import shutil
+
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise UsageError(f"{out}: is not a directory; give --out a directory for the demo")
+    if out.exists() and any(out.iterdir()):
+        if not (out / DEMO_MARK).is_file():
+            raise UsageError(f"{out}: exists and was not made by a demo; give another --out (or remove it)")
+        for part in DEMO_PARTS:
+            if (out / part).is_symlink():
+                raise UsageError(f"{out / part}: is a link, not the demo's own directory; remove it by hand")
+            if (out / part).exists():
+                shutil.rmtree(out / part)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / DEMO_MARK).write_text("made by marslgpr-data demo: a second demo replaces raw/, h5/ and report/ here\n")
+
+
+def _run_reproduce(data: Path, out: Path, stopped: str, **kwargs: Any) -> Any:
+    """``reproduce`` with a progress display a stage; ``stopped`` is what Ctrl-C prints."""
     from ..report import Callbacks, reproduce
 
     display: list[Any] = []
@@ -62,7 +88,7 @@ def _run_reproduce(data: Path, out: Path, **kwargs: Any) -> Any:
     try:
         return reproduce(data, out, callbacks=Callbacks(stage, step, epoch), **kwargs)
     except KeyboardInterrupt:
-        note(f"stopped; the finished epochs of every run are kept in {out / 'runs'}: the same command resumes")
+        note(stopped)
         raise
     finally:
         for d in display:
@@ -137,6 +163,8 @@ def reproduce(
     report = _run_reproduce(
         data,
         out,
+        f"stopped; the finished epochs of every run are kept in {out / 'runs'}: the same command goes on "
+        "after the last of them",
         runs=run_dirs,
         epochs=epochs,
         configs=configs,
@@ -165,14 +193,9 @@ def demo(ctx: click.Context, out: Path, quick: bool, seed: int) -> None:
     and without the GPR, and writes OUT/report/index.md. Under 10 minutes on 2 CPU cores
     (--quick: about 2). OUT is replaced.
     """
-    import shutil
-
     size = DEMO_SIZES["quick" if quick else "full"]
     started = time.perf_counter()
-    if out.exists():
-        if not (out / "raw" / "manifest.json").exists() and any(out.iterdir()):
-            raise UsageError(f"{out}: exists and is not a demo's directory; give another --out")
-        shutil.rmtree(out)
+    _clear_demo_dir(out)
     for args in demo_commands(out, quick, seed):
         note(f"== marslgpr-data {' '.join(args)}")
         command = app.commands[args[0]]
@@ -181,6 +204,7 @@ def demo(ctx: click.Context, out: Path, quick: bool, seed: int) -> None:
     report = _run_reproduce(
         out / "h5",
         out / "report",
+        "stopped; run the demo again to start it over",
         configs={
             "gprformer": {**DEMO_GPRFORMER, "epochs": size["gprformer_epochs"]},
             "wick": {"epochs": size["wick_epochs"]},

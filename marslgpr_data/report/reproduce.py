@@ -16,17 +16,18 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__, interrupt
-from ..atomic import write_atomically
+from ..atomic import write_text
 from ..baselines.ekf import EKFConfig
-from ..baselines.evaluation import ORACLE, DisplacementTable, load_rows
+from ..baselines.evaluation import ORACLE, DisplacementTable
 from ..baselines.models import model_kind
+from ..baselines.predictions import WindowPredictions, read_predictions
 from ..baselines.run_evaluation import PREDICTIONS, evaluate_runs, run_titles
 from ..baselines.runs import Run, open_run
 from ..baselines.training import EpochRecord, StepProgress, train
 from ..baselines.wheels import oracle
 from ..datasets import SequenceDataset
 from ..datasets.sequence_dataset import converted_sequences
-from ..errors import OutputError, UsageError
+from ..errors import UsageError
 from .ablations import SWEEPS, Variant, ablation_markdown, all_rmse, sweep_markdown, variants
 from .runtime import runtime_markdown, runtime_rows
 from .trajectories import TrajectoryTable, ekf_method, trajectory_table
@@ -60,15 +61,6 @@ class Callbacks:
     epoch: Callable[[EpochRecord], None] | None = None
 
 
-def _write(path: Path, text: str) -> Path:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_atomically(path, text.encode())
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
-
-
 def _train(
     data: Path,
     out: Path,
@@ -78,33 +70,31 @@ def _train(
     device: str,
     callbacks: Callbacks,
 ) -> Run:
-    """A finished run of ``model`` in ``out``: the one there when it is finished with this
-    config, resumed when it is not, trained when there is none."""
+    """A finished run of ``model`` in ``out``: trained when there is none, else resumed, which
+    refuses another config or other data and trains nothing when the run is finished."""
     kind = model_kind(model)
     config = kind.configure(values, epochs=epochs)
-    if (out / "run.json").exists():
-        run = open_run(out)
-        if run.last_epoch() >= run.config.epochs and run.config.to_dict() == _with_samples(config, run).to_dict():
-            return run
+    resume = (out / "run.json").exists()
+    try:
         return train(
-            data, out, kind, config, device=device, resume=True, on_step=callbacks.step, on_epoch=callbacks.epoch
+            data, out, kind, config, device=device, resume=resume, on_step=callbacks.step, on_epoch=callbacks.epoch
         )
-    return train(data, out, kind, config, device=device, on_step=callbacks.step, on_epoch=callbacks.epoch)
+    except UsageError as exc:
+        if not resume:
+            raise
+        raise UsageError(
+            f"{exc}; this report's run of {kind.title} is {out}: remove it to train it again, "
+            "or give the report another --out"
+        ) from None
 
 
-def _with_samples(config: Any, run: Run) -> Any:
-    import dataclasses
-
-    return dataclasses.replace(config, samples=run.config.samples)
-
-
-def _predictions(runs: Mapping[str, Run]) -> dict[str, dict[str, Any]]:
-    """Each run's test predictions (its predictions files), by title and sequence."""
-    out: dict[str, dict[str, Any]] = {}
-    for title, run in runs.items():
-        for model, rows in load_rows(sorted((run.path / PREDICTIONS / "test").glob("*.h5"))).items():
-            out.setdefault(title if model == title else model, {}).update({p.sequence: p for p in rows})
-    return out
+def _predictions(runs: Mapping[str, Run], sequences: Sequence[str]) -> dict[str, dict[str, WindowPredictions]]:
+    """Each run's predictions of the test ``sequences``, by its title: the files ``evaluate_runs``
+    has just written (``RUN/predictions/test/<sequence>.h5``)."""
+    return {
+        title: {s: read_predictions(run.path / PREDICTIONS / "test" / f"{s}.h5").predictions for s in sequences}
+        for title, run in runs.items()
+    }
 
 
 def reproduce(
@@ -162,7 +152,7 @@ def reproduce(
     callbacks.stage("running the EKF")
     sites = {s.name: s.site or "unknown" for s in table.sequences}
     test_files = {name: path for name, (path, split) in known.items() if split == "test"}
-    gpr = _predictions(titles)
+    gpr = _predictions(titles, sorted(test_files))
     test = SequenceDataset(data, split="test", window=10, filters=None)
     gpr[ORACLE] = {p.sequence: p for p in oracle(test)}
     trajectories = trajectory_table(
@@ -172,15 +162,15 @@ def reproduce(
 
     callbacks.stage("timing the models")
     ekf_seconds = {m: trajectories.seconds(m) for m in trajectories.methods}
-    files.append(_write(out / "runtime.md", runtime_markdown(runtime_rows(titles, str(data)), ekf_seconds)))
+    files.append(write_text(out / "runtime.md", runtime_markdown(runtime_rows(titles, str(data)), ekf_seconds)))
     interrupt.checkpoint()
 
-    gprformer = next((t for t, r in titles.items() if r.kind.name == "gprformer"), None)
+    gprformer = next(((t, r.config.window) for t, r in titles.items() if r.kind.name == "gprformer"), None)
     sections = _variants(data, out, chosen, table, gprformer, configs, epochs, device, callbacks, plots)
     files += sections
     if plots:
         files.append(_bscan_picture(data, out / "bscan.png"))
-    index = _write(out / "index.md", _index(data, out, table, trajectories, titles, files))
+    index = write_text(out / "index.md", _index(data, out, table, trajectories, titles, files))
     return Report(out, index, table, trajectories, {t: r.path for t, r in titles.items()}, files)
 
 
@@ -189,7 +179,7 @@ def _variants(
     out: Path,
     chosen: list[Variant],
     table: DisplacementTable,
-    gprformer: str | None,
+    gprformer: tuple[str, int] | None,
     configs: Mapping[str, Mapping[str, Any]],
     epochs: int | None,
     device: str,
@@ -208,16 +198,16 @@ def _variants(
     callbacks.stage("evaluating the variants")
     scored = evaluate_runs([r.path for r in runs], data, split="test", device="cpu", plots=False)
     figures = {v.label: all_rmse(scored, t) for v, t in zip(chosen, run_titles(runs), strict=True)}
-    default = all_rmse(table, gprformer) if gprformer else float("nan")
+    default = all_rmse(table, gprformer[0]) if gprformer else float("nan")
     written = []
     if any(v.sweep is None for v in chosen):
         ablation = {"GPRFormer (all components)": default} | {v.label: figures[v.label] for v in chosen if not v.sweep}
-        written.append(_write(out / "ablation.md", ablation_markdown(ablation)))
+        written.append(write_text(out / "ablation.md", ablation_markdown(ablation)))
     for sweep in dict.fromkeys(v.sweep for v in chosen if v.sweep):
         ours = {float(v.value): figures[v.label] for v in chosen if v.sweep == sweep and v.value is not None}
-        if sweep == "k":
-            ours[10.0] = default
-        written.append(_write(out / f"sweep-{sweep}.md", sweep_markdown(sweep, ours)))
+        if sweep == "k" and gprformer is not None:
+            ours[float(gprformer[1])] = default  # the report's GPRFormer is the sweep's point at its k
+        written.append(write_text(out / f"sweep-{sweep}.md", sweep_markdown(sweep, ours)))
         if plots:
             from .plots import plot_sweep
             from .published import PUBLISHED_ALPHA, PUBLISHED_K

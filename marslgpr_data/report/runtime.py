@@ -4,6 +4,7 @@ when there is one, the GPU; and the EKF's time a sequence beside it."""
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -105,7 +106,7 @@ def runtime_markdown(rows: Sequence[RuntimeRow], ekf_seconds: Mapping[str, float
         "",
         "| EKF | s a sequence |",
         "|---|---:|",
-        *[f"| {method} | {s:.3f} |" for method, s in ekf_seconds.items()],
+        *[f"| {method} | {f'{s:.3f}' if math.isfinite(s) else '-'} |" for method, s in ekf_seconds.items()],
         "",
         "## Published (paper): Table IV, on the authors' machine",
         "",

@@ -15,16 +15,18 @@ import csv
 import io
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text
 from ..baselines.ekf import EKFConfig, EKFTrajectory, run_ekf
 from ..baselines.evaluation import ORACLE
 from ..baselines.predictions import WindowPredictions
-from ..errors import OutputError
+from ..errors import DataError, ParameterError
 from ..h5 import open_sequence
 from ..metrics import AbsoluteTrajectoryError, ATEResult, DriftResult, drift_per_metre
 from .published import EKF_WHEELS_IMU, EKF_WITH, PUBLISHED_ATE
@@ -98,8 +100,9 @@ class TrajectoryTable:
         return float(np.mean([r.drift.drift_percent for r in runs if r is not None]))
 
     def seconds(self, method: str) -> float:
-        """Mean wall time of the filter a sequence."""
-        return float(np.mean([r.seconds for r in self.results[method].values()]))
+        """Mean wall time of the filter a sequence (NaN where it ran on none)."""
+        runs = [r.seconds for r in self.results[method].values()]
+        return float(np.mean(runs)) if runs else math.nan
 
     def _table(self, value: Callable[[str, Column], float], digits: int) -> list[str]:
         columns = self.columns
@@ -173,20 +176,12 @@ class TrajectoryTable:
     def write(self, out_dir: str | Path, *, plots: bool = True) -> list[Path]:
         """``ekf.md``, ``ekf.csv`` and, with ``plots``, ``trajectories.png`` (every sequence) and
         ``trajectory-<sequence>.png`` each; each file whole or absent."""
-        from ..atomic import write_atomically
         from ..figures import require_matplotlib
 
         if plots:
             require_matplotlib()
         out = Path(out_dir)
-        written = []
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            for name, text in (("ekf.md", self.to_markdown()), ("ekf.csv", self.to_csv())):
-                write_atomically(out / name, text.encode())
-                written.append(out / name)
-        except OSError as exc:
-            raise OutputError(f"{out}: cannot write the EKF table ({exc.strerror or exc})") from None
+        written = [write_text(out / "ekf.md", self.to_markdown()), write_text(out / "ekf.csv", self.to_csv())]
         if plots:
             from .plots import plot_trajectories
 
@@ -254,6 +249,9 @@ def trajectory_table(
             if on_run is not None:
                 on_run(method, sequence)
             start = time.perf_counter()
-            trajectory = run_ekf(path, predictions=windows, config=config)  # the streams the file has
-            results[method][sequence] = score_trajectory(method, path, trajectory, time.perf_counter() - start)
+            try:
+                trajectory = run_ekf(path, predictions=windows, config=config)  # the streams the file has
+                results[method][sequence] = score_trajectory(method, path, trajectory, time.perf_counter() - start)
+            except (DataError, ParameterError) as exc:  # nothing to fuse, or no reference to score against
+                warnings.warn(f"{path}: no {method} row: {exc}", stacklevel=2)
     return TrajectoryTable(sequences, dict(sites), tuple(methods), results)

@@ -109,10 +109,13 @@ class SequenceMeasurements:
     stamps: np.ndarray
     """(N,) ``gpr/stamps``: where the run gives its states."""
     initial_state: np.ndarray
-    """(8,) the state at the first GPR stamp: the reference's first pose, or zeros."""
+    """(8,) the state at ``stamps[first_row]``: the reference's first pose, or zeros."""
     streams: tuple[MeasurementStream, ...]
     """The absolute measurements: ``wheels``, ``imu``, as asked for."""
     gpr: GPRSteps | None
+    first_row: int = 0
+    """The row of ``stamps`` the run starts at (the reference's first valid one when it starts
+    there): the states before it are NaN."""
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -169,8 +172,8 @@ def _measurements(
     stamps = f.read("gpr/stamps")
     if stamps.size == 0:
         raise DataError(f"{f.path}: holds no GPR trace, so no stamps to run the EKF over")
-    start, end = float(stamps[0]), float(stamps[-1])
-    initial = _initial_state(f, config)
+    initial, first = _initial_state(f, config)
+    start, end = float(stamps[first]), float(stamps[-1])
     imu = _imu_yaw(f, start, initial[YAW], config) if "imu" in held else None
     out: list[MeasurementStream] = []
     if "wheels" in wanted:
@@ -180,7 +183,7 @@ def _measurements(
     gpr = None
     if "gpr" in wanted and predictions is not None:
         gpr = _gpr(f, stamps, _window_predictions(predictions), imu, held, config)
-    return SequenceMeasurements(f.sequence, stamps, initial, tuple(out), gpr)
+    return SequenceMeasurements(f.sequence, stamps, initial, tuple(out), gpr, first)
 
 
 def _wanted(
@@ -214,18 +217,20 @@ def _wanted(
     return tuple(s for s in STREAMS if s in streams)
 
 
-def _initial_state(f: _Reader, config: EKFConfig) -> np.ndarray:
-    """The reference's first pose at a GPR stamp (``aligned``), as the state at the first GPR stamp."""
+def _initial_state(f: _Reader, config: EKFConfig) -> tuple[np.ndarray, int]:
+    """The state the run starts in, and the row of ``gpr/stamps`` it starts at: the reference's
+    first pose at a GPR stamp (``aligned``) and its row, or zeros at the first row."""
     state = np.zeros(8)
     if config.initial_pose != "reference" or not all(f.has(f"aligned/{n}") for n in ("valid", "position", "yaw")):
-        return state
+        return state, 0
     position, yaw = f.read("aligned/position"), f.read("aligned/yaw")
     good = f.read("aligned/valid") & np.all(np.isfinite(position[:, :2]), axis=1) & np.isfinite(yaw)
     if good.any():
         k = int(np.argmax(good))
         state[[X, Y]] = position[k, :2]
         state[YAW] = wrap_angle(float(yaw[k]))
-    return state
+        return state, k
+    return state, 0
 
 
 def _crop(stamps: np.ndarray, start: float, end: float, *columns: np.ndarray) -> list[np.ndarray]:

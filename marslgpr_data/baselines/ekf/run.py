@@ -75,11 +75,12 @@ def run_ekf(
 
 def _run(m: SequenceMeasurements, config: EKFConfig) -> EKFTrajectory:
     stamps = m.stamps
-    n, start, end = stamps.size, float(stamps[0]), float(stamps[-1])
+    n, start, end = stamps.size, float(stamps[m.first_row]), float(stamps[-1])
     k_gpr = len(m.streams)
-    kinds = [np.full(len(s), k) for k, s in enumerate(m.streams)] + [np.full(n, k_gpr)]
-    rows = [np.arange(len(s)) for s in m.streams] + [np.arange(n)]
-    times = np.concatenate([s.stamps for s in m.streams] + [stamps])
+    later = np.arange(m.first_row, n)
+    kinds = [np.full(len(s), k) for k, s in enumerate(m.streams)] + [np.full(later.size, k_gpr)]
+    rows = [np.arange(len(s)) for s in m.streams] + [later]
+    times = np.concatenate([s.stamps for s in m.streams] + [stamps[later]])
     kind, row = np.concatenate(kinds), np.concatenate(rows)
     keep = (times >= start) & (times <= end)
     order = np.lexsort((kind[keep], times[keep]))  # in time; at equal stamps wheels, IMU, then the GPR
@@ -97,8 +98,8 @@ def _run(m: SequenceMeasurements, config: EKFConfig) -> EKFTrajectory:
     if gpr is not None:
         steps, variances, headings = gpr.step.tolist(), gpr.variance.tolist(), gpr.yaw.tolist()
     gpr_select, gpr_pick = selector((X, Y)), eye[[X, Y]]
-    out_state = np.empty((n, 8))
-    out_covariance = np.empty((n, 3, 3))
+    out_state = np.full((n, 8), np.nan)  # the rows before the start stay NaN
+    out_covariance = np.full((n, 3, 3), np.nan)
     previous: tuple[float, float] | None = None
     for t, k, i in events:
         dt = t - ekf._stamp
