@@ -169,7 +169,7 @@ def reproduce(
     sections = _variants(data, out, chosen, table, gprformer, configs, epochs, device, callbacks, plots)
     files += sections
     if plots:
-        files.append(_bscan_picture(data, out / "bscan.png"))
+        files.append(_bscan_picture(test_files, sites, out / "bscan.png"))
     index = write_text(out / "index.md", _index(data, out, table, trajectories, titles, files))
     return Report(out, index, table, trajectories, {t: r.path for t, r in titles.items()}, files)
 
@@ -217,19 +217,22 @@ def _variants(
     return written
 
 
-def _bscan_picture(data: Path, path: Path) -> Path:
-    """A raw and a filtered B-scan of k = 10 traces from the middle of the first test sequence."""
+def _bscan_picture(files: Mapping[str, Path], sites: Mapping[str, str], path: Path) -> Path:
+    """A raw and a filtered B-scan of k = 10 traces from the middle of a test sequence: one of
+    the rocky wash or the sand, where the GPR sees most, when there is one."""
     from .plots import plot_bscans
 
-    raw = SequenceDataset(data, split="test", window=10, filters=None)
-    filtered = SequenceDataset(data, split="test", window=10, filters="paper")
-    i = len(raw) // 2 if len(raw) else 0
+    ranked = sorted(files, key=lambda s: ({"wash": 0, "sand": 1}.get(sites.get(s, ""), 2), s))
+    raw = SequenceDataset(files[ranked[0]], window=10, filters=None)
+    filtered = SequenceDataset(files[ranked[0]], window=10, filters="paper")
+    i = len(raw) // 2
     sample = raw[i]
+    site = sites.get(ranked[0])
     return plot_bscans(
         path,
         sample["bscan"].numpy(),
         filtered[i]["bscan"].numpy(),
-        f"{sample['sequence']}, traces {sample['index']} to {sample['index'] + 9}",
+        f"{sample['sequence']}{f' ({site})' if site else ''}, traces {sample['index']} to {sample['index'] + 9}",
     )
 
 
