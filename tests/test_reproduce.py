@@ -171,3 +171,24 @@ def test_the_ablation_table_marks_the_component_each_row_removes() -> None:
     sweep = sweep_markdown("k", {10.0: 20.0, 5.0: 21.0})
     assert "| 10 | 20.00 | 15.57 |" in sweep and "| 40 | - | 18.19 |" in sweep
     assert len([line for line in sweep.splitlines() if re.match(r"\| \d", line)]) == len(PUBLISHED_K)
+
+
+def test_the_ablation_and_the_k_sweep_train_variants_of_the_reports_gprformer(demo: Path, tmp_path: Path) -> None:
+    runs = demo / "report" / "runs"
+    out = tmp_path / "report"
+    reproduce(demo / "h5", out, runs=[runs / "wick", runs / "gprformer"], ablations=True, sweeps=["k"], epochs=1)
+    ablation = (out / "ablation.md").read_text()
+    rows = [line for line in ablation.splitlines() if line.startswith("| ") and "✓" in line]
+    assert len(rows) == 6 and all(re.search(r"\| \**\d+\.\d\d\** \| \d+\.\d\d \|$", r) for r in rows), ablation
+    sweep = (out / "sweep-k.md").read_text()
+    assert all(re.search(rf"^\| {k} \| \d+\.\d\d \|", sweep, flags=re.M) for k in (5, 10, 15, 20, 30, 40)), sweep
+    assert (out / "sweep-k.png").read_bytes().startswith(PNG)
+    index = (out / "index.md").read_text()
+    assert "(ablation.md)" in index and "(sweep-k.md)" in index and "(sweep-k.png)" in index
+    from marslgpr_data.baselines.runs import open_run
+
+    given = open_run(runs / "gprformer").config
+    variant = open_run(out / "runs" / "gprformer-no-linear-encoder").config
+    assert variant.encoder is False and variant.direction == given.direction == "magnitude"
+    assert variant.learning_rate == given.learning_rate and variant.epochs == 1
+    assert open_run(out / "runs" / "gprformer-k-40").config.window == 40

@@ -165,7 +165,7 @@ def reproduce(
     files.append(write_text(out / "runtime.md", runtime_markdown(runtime_rows(titles, str(data)), ekf_seconds)))
     interrupt.checkpoint()
 
-    gprformer = next(((t, r.config.window) for t, r in titles.items() if r.kind.name == "gprformer"), None)
+    gprformer = next(((t, r) for t, r in titles.items() if r.kind.name == "gprformer"), None)
     sections = _variants(data, out, chosen, table, gprformer, configs, epochs, device, callbacks, plots)
     files += sections
     if plots:
@@ -179,26 +179,30 @@ def _variants(
     out: Path,
     chosen: list[Variant],
     table: DisplacementTable,
-    gprformer: tuple[str, int] | None,
+    gprformer: tuple[str, Run] | None,
     configs: Mapping[str, Mapping[str, Any]],
     epochs: int | None,
     device: str,
     callbacks: Callbacks,
     plots: bool,
 ) -> list[Path]:
-    """Train and score the ablation's and the sweeps' variants; their tables and curves."""
+    """Train and score the ablation's and the sweeps' variants; their tables and curves. Each
+    variant is the report's (first) GPRFormer run's config with its one change (the config
+    ``configs`` gives GPRFormer where the report has none)."""
     if not chosen:
         return []
+    base = dict(gprformer[1].config.to_dict()) if gprformer else dict(configs.get("gprformer", {}))
     runs = []
     for v in chosen:
         callbacks.stage(f"training GPRFormer, {v.label}")
-        values = {**configs.get("gprformer", {}), **v.overrides}
+        values = {**base, **v.overrides}
         runs.append(_train(data, out / RUNS / v.name, "gprformer", values, epochs, device, callbacks))
         interrupt.checkpoint()
     callbacks.stage("evaluating the variants")
     scored = evaluate_runs([r.path for r in runs], data, split="test", device="cpu", plots=False)
     figures = {v.label: all_rmse(scored, t) for v, t in zip(chosen, run_titles(runs), strict=True)}
     default = all_rmse(table, gprformer[0]) if gprformer else float("nan")
+    default_k = float(gprformer[1].config.window) if gprformer else 10.0
     written = []
     if any(v.sweep is None for v in chosen):
         ablation = {"GPRFormer (all components)": default} | {v.label: figures[v.label] for v in chosen if not v.sweep}
@@ -206,7 +210,7 @@ def _variants(
     for sweep in dict.fromkeys(v.sweep for v in chosen if v.sweep):
         ours = {float(v.value): figures[v.label] for v in chosen if v.sweep == sweep and v.value is not None}
         if sweep == "k" and gprformer is not None:
-            ours[float(gprformer[1])] = default  # the report's GPRFormer is the sweep's point at its k
+            ours[default_k] = default  # the report's GPRFormer is the sweep's point at its k
         written.append(write_text(out / f"sweep-{sweep}.md", sweep_markdown(sweep, ours)))
         if plots:
             from .plots import plot_sweep
