@@ -316,6 +316,15 @@ class DisplacementTable:
         return DisplacementCurves(s.name, s.label, s.time, s.reference, rows)
 
 
+def records_csv(records: Sequence[Mapping[str, object]]) -> str:
+    """CSV text of ``records`` (dicts of one set of keys, the header), one line each."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(records[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(records)
+    return buffer.getvalue()
+
+
 def _mm(value: float) -> str:
     return f"{value:.2f}" if math.isfinite(value) else "-"
 

@@ -11,8 +11,6 @@ mean of theirs.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
 import warnings
@@ -24,7 +22,7 @@ import numpy as np
 
 from ..atomic import write_text
 from ..baselines.ekf import EKFConfig, EKFTrajectory, run_ekf
-from ..baselines.evaluation import ORACLE
+from ..baselines.evaluation import ORACLE, records_csv
 from ..baselines.predictions import WindowPredictions
 from ..errors import DataError, ParameterError
 from ..h5 import open_sequence
@@ -166,12 +164,8 @@ class TrajectoryTable:
         return lines
 
     def to_csv(self) -> str:
-        buffer = io.StringIO()
-        records = self.records()
-        writer = csv.DictWriter(buffer, fieldnames=list(records[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(records)
-        return buffer.getvalue()
+        """Every figure, one line each: ``source`` says ours or the paper's (real data)."""
+        return records_csv(self.records())
 
     def write(self, out_dir: str | Path, *, plots: bool = True) -> list[Path]:
         """``ekf.md``, ``ekf.csv`` and, with ``plots``, ``trajectories.png`` (every sequence) and
