@@ -6,8 +6,10 @@ synthesizes and converts in a temporary directory), this times ``run_ekf`` with 
 the IMU alone, and with the GPR displacement of the oracle (the true window displacements of
 ``aligned/displacement`` over windows of 10 traces, as the metric's overlap-add spreads them),
 at the default rates (wheels and IMU averaged into 10 Hz bins) and at every sample
-(``rate_hz = inf``). Each time is the best of ``--repeats`` runs, file reading included. It also
-prints the final position error against the reference, so that the two rates can be compared.
+(``rate_hz = inf`` in a config file, ``None`` in ``EKFConfig``). Each time is the best of
+``--repeats`` runs, file reading included. It also
+prints the final position error against the reference, so that the two rates can be compared,
+and writes every figure to ``benchmarks/results/bench_ekf.json``.
 
     python benchmarks/bench_ekf.py [--data H5_DIR] [--repeats 3]
 """
@@ -15,6 +17,7 @@ prints the final position error against the reference, so that the two rates can
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from collections.abc import Callable
@@ -68,10 +71,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, help="directory of converted sequences (default: synthesize one)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=Path(__file__).with_name("results") / "bench_ekf.json")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         data = args.data or synthesize_one(Path(tmp))
         every = EKFConfig(wheels_rate_hz=None, imu_rate_hz=None)
+        rows = []
         print("| sequence | minutes | streams | rates | s | final error m |")
         print("|---|---:|---|---|---:|---:|")
         for path in sorted(data.glob("*.h5")):
@@ -86,6 +91,12 @@ def main() -> None:
                     )
                     error = final_error(path, trajectory.position)
                     print(f"| {path.stem} | {minutes:.1f} | {streams} | {rates} | {seconds:.3f} | {error:.3f} |")
+                    rows.append(
+                        {"sequence": path.stem, "minutes": minutes, "streams": streams, "rates": rates}
+                        | {"seconds": seconds, "final_error_m": error}
+                    )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"benchmark": "bench_ekf", "repeats": args.repeats, "rows": rows}, indent=2))
 
 
 if __name__ == "__main__":

@@ -367,7 +367,7 @@ def test_a_run_gives_one_state_per_gpr_stamp_from_the_reference_start(sand: Path
     np.testing.assert_allclose(trajectory.position[first], reference[first], atol=1e-6)  # the filter starts there
     assert trajectory.yaw[first] == pytest.approx(wrap_angle(yaw[first]), abs=1e-3)
     assert np.isnan(trajectory.position[:first]).all()
-    assert np.all(np.linalg.eigvalsh(trajectory.covariance) > 0)
+    assert np.all(np.linalg.eigvalsh(trajectory.covariance[first:]) > 0)
     # The 50 Hz wheels and 200 Hz IMU, averaged at the default 10 Hz, all fused (no gate).
     duration = stamps[-1] - stamps[0]
     for name, rows in (("wheels", wheel_rows), ("imu", imu_rows)):
@@ -391,6 +391,7 @@ def test_a_reference_that_starts_late_starts_the_filter_there(sand: Path, tmp_pa
     trajectory, whole = run_ekf(late), run_ekf(sand)
     reference, _ = _reference(late)
     assert np.isnan(trajectory.position[:20]).all() and np.isnan(trajectory.yaw[:20]).all()
+    assert np.isnan(trajectory.covariance[:20]).all() and np.all(np.linalg.eigvalsh(trajectory.covariance[20:]) > 0)
     np.testing.assert_allclose(trajectory.position[20], reference[20], atol=1e-6)
     with open_sequence(late) as f:
         assert trajectory.yaw[20] == pytest.approx(wrap_angle(f.read("aligned/yaw")[20]), abs=1e-3)

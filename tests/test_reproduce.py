@@ -120,6 +120,13 @@ def test_the_demo_refuses_a_directory_it_did_not_make(tmp_path: Path, capsys) ->
     assert main(["demo", "--quick", "--out", str(mine)]) == 2
     assert "not made by a demo" in capsys.readouterr().err
     assert (mine / "notes.txt").read_text() == "keep me"
+    made = tmp_path / "made"  # a demo's directory, into which the user put a file of their own
+    (made / "report").mkdir(parents=True)
+    (made / ".marslgpr-demo").write_text("")
+    (made / "thesis.tex").write_text("keep me")
+    assert main(["demo", "--quick", "--out", str(made)]) == 2
+    assert "thesis.tex besides what a demo makes" in capsys.readouterr().err
+    assert (made / "thesis.tex").exists() and (made / "report").is_dir()
     (tmp_path / "a-file").write_text("x")
     assert main(["demo", "--quick", "--out", str(tmp_path / "a-file")]) == 2
 
@@ -154,6 +161,9 @@ def test_the_variants_are_the_papers_ablation_and_sweeps() -> None:
     assert [v.value for v in alpha] == [a for a, _ in PUBLISHED_ALPHA]
     k = variants(False, ("k",))
     assert [v.overrides["window"] for v in k] == [5, 15, 20, 30, 40]  # k = 10 is the default run
+    # the report's GPRFormer is the sweep's point at its own value: not trained again
+    assert [v.overrides["window"] for v in variants(False, ("k",), {"window": 20})] == [5, 10, 15, 30, 40]
+    assert 0.7 not in [v.value for v in variants(False, ("alpha",), {"alpha": 0.7})]
     names = [v.name for v in variants(True, ("alpha", "k"))]
     assert len(names) == len(set(names)) == 5 + 9 + 5
     with pytest.raises(ParameterError, match="beta"):
@@ -176,7 +186,8 @@ def test_the_ablation_table_marks_the_component_each_row_removes() -> None:
 def test_the_ablation_and_the_k_sweep_train_variants_of_the_reports_gprformer(demo: Path, tmp_path: Path) -> None:
     runs = demo / "report" / "runs"
     out = tmp_path / "report"
-    reproduce(demo / "h5", out, runs=[runs / "wick", runs / "gprformer"], ablations=True, sweeps=["k"], epochs=1)
+    with pytest.warns(UserWarning, match="runs of different lengths"):  # 1 epoch against the run's 4
+        reproduce(demo / "h5", out, runs=[runs / "wick", runs / "gprformer"], ablations=True, sweeps=["k"], epochs=1)
     ablation = (out / "ablation.md").read_text()
     rows = [line for line in ablation.splitlines() if line.startswith("| ") and "✓" in line]
     assert len(rows) == 6 and all(re.search(r"\| \**\d+\.\d\d\** \| \d+\.\d\d \|$", r) for r in rows), ablation

@@ -44,21 +44,28 @@ DEMO_PARTS = ("raw", "h5", "report")
 
 
 def _clear_demo_dir(out: Path) -> None:
-    """Make ``out`` an empty demo directory: a new or empty one, or one an earlier demo made
-    (its ``DEMO_MARK``), of which only the demo's own parts are removed. Anything else is
-    refused, so that a demo never deletes a user's files."""
+    """Make ``out`` an empty demo directory: a new or empty one, or one that holds nothing but
+    what an earlier demo made (its ``DEMO_MARK`` file and the directories ``DEMO_PARTS``), of
+    which the parts are removed. Anything else is refused, so a demo never deletes a user's files."""
     import shutil
+    import stat
 
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise UsageError(f"{out}: is not a directory; give --out a directory for the demo")
     if out.exists() and any(out.iterdir()):
-        if not (out / DEMO_MARK).is_file():
+        mark = out / DEMO_MARK
+        if not mark.exists() or not stat.S_ISREG(mark.lstat().st_mode):
             raise UsageError(f"{out}: exists and was not made by a demo; give another --out (or remove it)")
-        for part in DEMO_PARTS:
-            if (out / part).is_symlink():
-                raise UsageError(f"{out / part}: is a link, not the demo's own directory; remove it by hand")
-            if (out / part).exists():
-                shutil.rmtree(out / part)
+        others = sorted(p.name for p in out.iterdir() if p.name not in (DEMO_MARK, *DEMO_PARTS))
+        parts = [out / part for part in DEMO_PARTS if (out / part).exists() or (out / part).is_symlink()]
+        strange = [p.name for p in parts if p.is_symlink() or not p.is_dir()]
+        if others or strange:
+            raise UsageError(
+                f"{out}: holds {', '.join(others + strange)} besides what a demo makes; "
+                "give another --out, or move those away"
+            )
+        for part in parts:
+            shutil.rmtree(part)
     out.mkdir(parents=True, exist_ok=True)
     (out / DEMO_MARK).write_text("made by marslgpr-data demo: a second demo replaces raw/, h5/ and report/ here\n")
 

@@ -48,9 +48,11 @@ def _slug(label: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in label.lower()).strip("-").replace("--", "-")
 
 
-def variants(ablations: bool, sweeps: tuple[str, ...]) -> list[Variant]:
-    """The GPRFormer variants to train beside the default: the ablation's, then each sweep's
-    (a sweep's value that is the default config is the default run itself, not trained twice)."""
+def variants(ablations: bool, sweeps: tuple[str, ...], base: Mapping[str, Any] | None = None) -> list[Variant]:
+    """The GPRFormer variants to train beside the report's GPRFormer, whose config is ``base``
+    (default: the paper's): the ablation's, then each sweep's, leaving out a sweep's value that
+    is ``base``'s own (that run is the sweep's point there, not trained twice)."""
+    own = {"window": 10, "alpha": None, **(base or {})}
     out = []
     if ablations:
         out += [Variant(f"gprformer-{_slug(label)}", label, overrides) for label, overrides in ABLATIONS.items()]
@@ -59,9 +61,9 @@ def variants(ablations: bool, sweeps: tuple[str, ...]) -> list[Variant]:
             raise ParameterError("sweeps", f"names an unknown sweep {sweep!r}; choose from {', '.join(SWEEPS)}")
         key, values = SWEEPS[sweep]
         for value in values:
-            if key == "window" and value == 10:
-                continue  # k = 10 is the default run
             typed = int(value) if key == "window" else float(value)
+            if own.get(key) == typed:
+                continue
             out.append(Variant(f"gprformer-{sweep}-{typed}", f"{sweep} = {typed}", {key: typed}, sweep, typed))
     return out
 

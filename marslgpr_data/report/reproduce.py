@@ -10,6 +10,7 @@ and writes one report directory (``docs/reproduce.md`` lists its files). Runs li
 from __future__ import annotations
 
 import datetime
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,7 @@ from ..baselines.wheels import oracle
 from ..datasets import SequenceDataset
 from ..datasets.sequence_dataset import converted_sequences
 from ..errors import UsageError
-from .ablations import SWEEPS, Variant, ablation_markdown, all_rmse, sweep_markdown, variants
+from .ablations import SWEEPS, ablation_markdown, all_rmse, sweep_markdown, variants
 from .runtime import runtime_markdown, runtime_rows
 from .trajectories import TrajectoryTable, ekf_method, trajectory_table
 
@@ -131,7 +132,7 @@ def reproduce(
         from ..figures import require_matplotlib
 
         require_matplotlib()
-    chosen = variants(ablations, sweeps)  # checks the sweep names before any work
+    variants(ablations, sweeps)  # checks the sweep names before any work
 
     given = [open_run(Path(p)) for p in runs]
     main: list[Run] = list(given)
@@ -166,7 +167,7 @@ def reproduce(
     interrupt.checkpoint()
 
     gprformer = next(((t, r) for t, r in titles.items() if r.kind.name == "gprformer"), None)
-    sections = _variants(data, out, chosen, table, gprformer, configs, epochs, device, callbacks, plots)
+    sections = _variants(data, out, ablations, sweeps, table, gprformer, configs, epochs, device, callbacks, plots)
     files += sections
     if plots:
         files.append(_bscan_picture(test_files, sites, out / "bscan.png"))
@@ -177,7 +178,8 @@ def reproduce(
 def _variants(
     data: Path,
     out: Path,
-    chosen: list[Variant],
+    ablations: bool,
+    sweeps: tuple[str, ...],
     table: DisplacementTable,
     gprformer: tuple[str, Run] | None,
     configs: Mapping[str, Mapping[str, Any]],
@@ -189,9 +191,16 @@ def _variants(
     """Train and score the ablation's and the sweeps' variants; their tables and curves. Each
     variant is the report's (first) GPRFormer run's config with its one change (the config
     ``configs`` gives GPRFormer where the report has none)."""
-    if not chosen:
+    if not ablations and not sweeps:
         return []
     base = dict(gprformer[1].config.to_dict()) if gprformer else dict(configs.get("gprformer", {}))
+    chosen = variants(ablations, sweeps, base)
+    if gprformer and epochs is not None and epochs != gprformer[1].config.epochs:
+        warnings.warn(
+            f"the variants train for {epochs} epochs (--epochs), {gprformer[0]} ran for {gprformer[1].config.epochs}: "
+            "the ablation and the sweeps compare runs of different lengths",
+            stacklevel=2,
+        )
     runs = []
     for v in chosen:
         callbacks.stage(f"training GPRFormer, {v.label}")
@@ -203,6 +212,7 @@ def _variants(
     figures = {v.label: all_rmse(scored, t) for v, t in zip(chosen, run_titles(runs), strict=True)}
     default = all_rmse(table, gprformer[0]) if gprformer else float("nan")
     default_k = float(gprformer[1].config.window) if gprformer else 10.0
+    default_alpha = gprformer[1].config.alpha if gprformer else None
     written = []
     if any(v.sweep is None for v in chosen):
         ablation = {"GPRFormer (all components)": default} | {v.label: figures[v.label] for v in chosen if not v.sweep}
@@ -211,6 +221,8 @@ def _variants(
         ours = {float(v.value): figures[v.label] for v in chosen if v.sweep == sweep and v.value is not None}
         if sweep == "k" and gprformer is not None:
             ours[default_k] = default  # the report's GPRFormer is the sweep's point at its k
+        if sweep == "alpha" and default_alpha is not None:
+            ours[float(default_alpha)] = default
         written.append(write_text(out / f"sweep-{sweep}.md", sweep_markdown(sweep, ours)))
         if plots:
             from .plots import plot_sweep

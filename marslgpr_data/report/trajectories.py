@@ -245,7 +245,11 @@ def trajectory_table(
             start = time.perf_counter()
             try:
                 trajectory = run_ekf(path, predictions=windows, config=config)  # the streams the file has
+            except DataError as exc:  # nothing to fuse (neither wheels nor IMU)
+                warnings.warn(f"{path}: no {method} row: {exc}", stacklevel=2)
+                continue
+            try:
                 results[method][sequence] = score_trajectory(method, path, trajectory, time.perf_counter() - start)
-            except (DataError, ParameterError) as exc:  # nothing to fuse, or no reference to score against
+            except ParameterError as exc:  # too little reference to score against
                 warnings.warn(f"{path}: no {method} row: {exc}", stacklevel=2)
     return TrajectoryTable(sequences, dict(sites), tuple(methods), results)

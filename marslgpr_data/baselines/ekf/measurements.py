@@ -103,7 +103,7 @@ class GPRSteps:
 
 @dataclass(frozen=True, eq=False)
 class SequenceMeasurements:
-    """Everything one run of the EKF fuses on one sequence, from its first to its last GPR stamp."""
+    """Everything one run of the EKF fuses on one sequence, from ``stamps[first_row]`` to its last GPR stamp."""
 
     sequence: str
     stamps: np.ndarray

@@ -31,7 +31,8 @@ class EKFTrajectory:
     stamps: np.ndarray
     """(N,) ``gpr/stamps``, seconds since the Unix epoch."""
     position: np.ndarray
-    """(N, 2) x, y in the reference's map frame (metres)."""
+    """(N, 2) x, y in the reference's map frame (metres); NaN before the run's start (a
+    reference that starts after the GPR), as are ``yaw``, ``covariance`` and ``state`` there."""
     yaw: np.ndarray
     """(N,) radians in (-pi, pi] (``np.unwrap`` it to compare with ``aligned/yaw``)."""
     covariance: np.ndarray
@@ -57,7 +58,8 @@ def run_ekf(
     config: EKFConfig | None = None,
 ) -> EKFTrajectory:
     """The EKF over one converted sequence (a path, an open ``SequenceFile``, or what
-    ``sequence_measurements`` made of one), from its first to its last GPR stamp.
+    ``sequence_measurements`` made of one), from its start (``SequenceMeasurements.first_row``:
+    the reference's first valid GPR stamp, else the first) to its last GPR stamp.
 
     ``predictions``: a model's window predictions of the sequence, fused as the ``gpr`` stream.
     ``streams``: which of ``wheels``, ``imu``, ``gpr`` to fuse (each must be there); None: what
