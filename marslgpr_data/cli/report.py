@@ -189,7 +189,7 @@ def reproduce(
 @click.option(
     "--out", default=Path("demo-out"), show_default=True, type=click.Path(path_type=Path), help="Where to write."
 )
-@click.option("--quick", is_flag=True, help="A smaller world and shorter training (about 2 minutes).")
+@click.option("--quick", is_flag=True, help="A smaller world and shorter training (about 75 s).")
 @click.option("--seed", default=2026, show_default=True, help="Seed of the synthetic world.")
 @click.pass_context
 def demo(ctx: click.Context, out: Path, quick: bool, seed: int) -> None:
@@ -197,8 +197,9 @@ def demo(ctx: click.Context, out: Path, quick: bool, seed: int) -> None:
 
     Synthesizes raw ROS1 bags of the four sites into OUT/raw, converts them into OUT/h5, trains
     GPRFormer and Wick.* briefly, evaluates them against the wheel encoders, runs the EKF with
-    and without the GPR, and writes OUT/report/index.md. Under 10 minutes on 2 CPU cores
-    (--quick: about 2). OUT is replaced.
+    and without the GPR, and writes OUT/report/index.md: about 8 minutes on 2 CPU cores
+    (--quick: about 75 s). OUT must be new, empty, or a directory an earlier demo made (it
+    holds a .marslgpr-demo file and nothing but raw/, h5/ and report/), which is replaced.
     """
     size = DEMO_SIZES["quick" if quick else "full"]
     started = time.perf_counter()
