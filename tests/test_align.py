@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
@@ -55,6 +55,7 @@ def test_linear_motion_is_exact_and_nothing_is_extrapolated(
 
 
 @settings(max_examples=100, deadline=None)
+@example(gap_start=1.5, gap=1.0, queries=np.array([2.0]))  # a gap that rounds to just over 1 s
 @given(
     gap_start=st.floats(1, 50),
     gap=st.floats(0.01, 10),
@@ -64,9 +65,11 @@ def test_long_reference_gaps_are_masked(gap_start: float, gap: float, queries: n
     before = np.arange(0.0, gap_start, 0.2)
     stamps = np.concatenate([before, before[-1] + gap + np.arange(0.0, 10.0, 0.2)])
     valid = coverage(stamps, queries, max_gap=1.0)
-    in_gap = (queries > before[-1]) & (queries < before[-1] + gap)
+    after = stamps[before.size]
+    in_gap = (queries > before[-1]) & (queries < after)
     inside = (queries >= stamps[0]) & (queries <= stamps[-1])
-    expected = inside & ~(in_gap & (gap > 1.0))
+    # the gap as the stamps hold it: before[-1] + gap - before[-1] may round to either side of 1.0
+    expected = inside & ~(in_gap & (after - before[-1] > 1.0))
     np.testing.assert_array_equal(valid, expected)
 
 
