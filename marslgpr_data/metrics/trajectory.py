@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
+from ..words import plural
 
 
 def _as_points(points: np.ndarray, name: str) -> np.ndarray:
@@ -49,10 +50,6 @@ def _pair(estimate: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
     return estimate, reference, rows
 
 
-def _rows(count: int) -> str:
-    return f"{count} row" if count == 1 else f"{count} rows"
-
-
 def _require(estimate: np.ndarray, reference: np.ndarray, rows: np.ndarray, least: int, why: str) -> None:
     """A clear error naming the argument when fewer than ``least`` rows are valid."""
     if rows.size >= least:
@@ -61,11 +58,11 @@ def _require(estimate: np.ndarray, reference: np.ndarray, rows: np.ndarray, leas
         finite = int(np.all(np.isfinite(array), axis=1).sum())
         if finite < least:
             raise ParameterError(
-                name, f"has {_rows(finite)} without NaN, of {len(array)}; {why} needs at least {least}"
+                name, f"has {plural(finite, 'row')} without NaN, of {len(array)}; {why} needs at least {least}"
             )
     raise ParameterError(
         "estimate",
-        f"and reference share only {_rows(rows.size)} without NaN in either, of {len(estimate)}; "
+        f"and reference share only {plural(int(rows.size), 'row')} without NaN in either, of {len(estimate)}; "
         f"{why} needs at least {least}",
     )
 
