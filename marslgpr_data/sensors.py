@@ -25,7 +25,8 @@ WHEEL_UNITS = ("radians", "ticks", "metres")
 _RATIO = re.compile(r"^\s*([0-9.eE+-]+)\s*/\s*([0-9.eE+-]+)\s*$")
 
 
-def _number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
+    """A config value that is a number (an int or a float, not a bool)."""
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
@@ -56,7 +57,7 @@ class Table:
             "str": isinstance(value, str) and value != "",
             "bool": isinstance(value, bool),
             "int": isinstance(value, int) and not isinstance(value, bool),
-            "float": _number(value),
+            "float": is_number(value),
             "names": isinstance(value, list) and bool(value) and all(isinstance(v, str) and v for v in value),
         }[kind]
         if not ok:
@@ -90,7 +91,7 @@ class Table:
 
 def parse_scale(value: Any, table: Table) -> float:
     """A scale to mV: a number, or a ratio written as a string (``"50 / 32767"``)."""
-    if _number(value):
+    if is_number(value):
         scale = float(value)
     elif isinstance(value, str) and (match := _RATIO.match(value)):
         try:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 from typing import Any, ClassVar, Literal, TypeVar
 
 from ..errors import ConfigError, ParameterError
+from ..sensors import is_number
 
 OPTIMIZERS: tuple[str, ...] = ("adam",)
 LR_SCHEDULES: tuple[str, ...] = ("linear", "constant")
@@ -100,7 +101,7 @@ class TrainingConfig:
             "augment_gain",
         ):
             value = getattr(self, name)
-            if not _number(value) or not math.isfinite(value):
+            if not is_number(value) or not math.isfinite(value):
                 raise ParameterError(name, f"must be a finite number, not {value!r}")
         if not 0 <= self.augment_reverse <= 1:
             raise ParameterError("augment_reverse", f"must be a share in [0, 1], not {self.augment_reverse!r}")
@@ -190,14 +191,10 @@ def _whole(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
 _CHECKS: dict[type, Callable[[Any], bool]] = {
     bool: lambda v: isinstance(v, bool),
     int: _whole,
-    float: _number,
+    float: is_number,
     str: lambda v: isinstance(v, str),
 }
 _LIKE = {bool: "true or false", int: "a whole number", float: "a number", str: "a string"}

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ...errors import ConfigError, ParameterError
+from ...sensors import is_number
 
 STATE: tuple[str, ...] = ("x", "y", "yaw", "vx", "vy", "yaw_rate", "ax", "ay")
 """The filter's state, in order: map-frame position and yaw, body-frame velocities and accelerations."""
@@ -81,7 +82,7 @@ class EKFConfig:
             value = getattr(self, name)
             if isinstance(value, str | bytes | Mapping) or not hasattr(value, "__len__"):
                 raise ParameterError(name, f"must be {len(STATE)} numbers ({', '.join(STATE)}), not {value!r}")
-            if len(value) != len(STATE) or not all(_number(v) and math.isfinite(v) and v >= 0 for v in value):
+            if len(value) != len(STATE) or not all(is_number(v) and math.isfinite(v) and v >= 0 for v in value):
                 raise ParameterError(
                     name, f"must be {len(STATE)} finite numbers, 0 or more ({', '.join(STATE)}), not {list(value)!r}"
                 )
@@ -101,7 +102,7 @@ class EKFConfig:
             value = getattr(self, name)
             if value is None:
                 continue
-            if not _number(value) or not value > 0:
+            if not is_number(value) or not value > 0:
                 raise ParameterError(name, f"must be a positive number, or None (inf) for none, not {value!r}")
             object.__setattr__(self, name, None if math.isinf(value) else float(value))
         for name in (
@@ -114,14 +115,14 @@ class EKFConfig:
             "gpr_step_variance",
         ):
             value = getattr(self, name)
-            if not _number(value) or not math.isfinite(value) or not value > 0:
+            if not is_number(value) or not math.isfinite(value) or not value > 0:
                 raise ParameterError(name, f"must be a positive finite variance, not {value!r}")
             object.__setattr__(self, name, float(value))
-        if not _number(self.gpr_turn_yaw_rate) or not self.gpr_turn_yaw_rate > 0:
+        if not is_number(self.gpr_turn_yaw_rate) or not self.gpr_turn_yaw_rate > 0:
             raise ParameterError(
                 "gpr_turn_yaw_rate", f"must be a positive rate (rad/s), not {self.gpr_turn_yaw_rate!r}"
             )
-        if not _number(self.gpr_turn_factor) or not math.isfinite(self.gpr_turn_factor) or self.gpr_turn_factor < 1:
+        if not is_number(self.gpr_turn_factor) or not math.isfinite(self.gpr_turn_factor) or self.gpr_turn_factor < 1:
             raise ParameterError("gpr_turn_factor", f"must be a finite number, 1 or more, not {self.gpr_turn_factor!r}")
         object.__setattr__(self, "gpr_turn_yaw_rate", float(self.gpr_turn_yaw_rate))
         object.__setattr__(self, "gpr_turn_factor", float(self.gpr_turn_factor))
@@ -201,7 +202,3 @@ def _section_key(name: str) -> tuple[str, str]:
     """A field's table and key: ``imu_rate_hz`` -> (``imu``, ``rate_hz``)."""
     head, _, rest = name.partition("_")
     return (head, rest) if head in SECTIONS[1:] and rest else ("filter", name)
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from typing import ClassVar, Literal
 
 from ...errors import ParameterError
-from ..config import TrainingConfig, _number, _whole
+from ...sensors import is_number
+from ..config import TrainingConfig, _whole
 
 Pooling = Literal["dual", "mean"]
 POOLINGS: tuple[str, ...] = ("dual", "mean")
@@ -91,9 +92,9 @@ class GPRFormerConfig(TrainingConfig):
                 raise ParameterError(name, f"must be at least {least}, not {value}")
         for name in ("mlp_ratio", "dropout", "alpha_init"):
             value = getattr(self, name)
-            if not _number(value) or not math.isfinite(value):
+            if not is_number(value) or not math.isfinite(value):
                 raise ParameterError(name, f"must be a finite number, not {value!r}")
-        if self.alpha is not None and (not _number(self.alpha) or not math.isfinite(self.alpha)):
+        if self.alpha is not None and (not is_number(self.alpha) or not math.isfinite(self.alpha)):
             raise ParameterError("alpha", f"must be None (learned) or a number in [0, 1], not {self.alpha!r}")
 
         width = self.token_width

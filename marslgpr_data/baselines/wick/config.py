@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from ...errors import ParameterError
-from ..config import TrainingConfig, _number, _whole
+from ...sensors import is_number
+from ..config import TrainingConfig, _whole
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,7 @@ class WickConfig(TrainingConfig):
                 raise ParameterError(name, f"must be a whole number, not {value!r}")
             if value < 1:
                 raise ParameterError(name, f"must be at least 1, not {value}")
-        if not _number(self.dropout) or not math.isfinite(self.dropout):
+        if not is_number(self.dropout) or not math.isfinite(self.dropout):
             raise ParameterError("dropout", f"must be a finite number, not {self.dropout!r}")
         if not 0 <= self.dropout < 1:
             raise ParameterError("dropout", f"must be in [0, 1), not {self.dropout:g}")
