@@ -87,17 +87,23 @@ class GPRSteps:
     turning: np.ndarray
     """(N,) bool: the rover was turning at the trace (the variance was multiplied)."""
 
-    def measurement(self, t: int, previous: Sequence[float], yaw: float | None = None) -> Measurement | None:
-        """The position measurement at trace ``t``: ``previous`` (the filter's x, y at trace
-        t - 1) moved by the step along the heading (``yaw`` where the IMU gives none); None
-        where there is no step."""
+    def position(self, t: int, previous: Sequence[float], yaw: float | None = None) -> tuple[float, float] | None:
+        """The paper's position at trace ``t``: ``previous`` (the filter's x, y at trace t - 1)
+        moved by the step along the heading (``yaw`` where the IMU gives none); None where
+        there is no step."""
         d = float(self.step[t])
         if t < 1 or not math.isfinite(d):
             return None
         heading = float(self.yaw[t]) if math.isfinite(self.yaw[t]) else yaw
         if heading is None:
             raise ParameterError("yaw", f"is needed at trace {t}: the file gave no IMU yaw there")
-        value = (previous[0] + d * math.cos(heading), previous[1] + d * math.sin(heading))
+        return (previous[0] + d * math.cos(heading), previous[1] + d * math.sin(heading))
+
+    def measurement(self, t: int, previous: Sequence[float], yaw: float | None = None) -> Measurement | None:
+        """``position`` as a ``Measurement`` for ``EKF.update``, with the step's variance."""
+        value = self.position(t, previous, yaw)
+        if value is None:
+            return None
         return Measurement(float(self.stamps[t]), (X, Y), value, np.eye(2) * self.variance[t], "gpr")
 
 

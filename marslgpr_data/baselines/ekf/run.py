@@ -8,7 +8,6 @@ trace t is built on the posterior recorded at trace t - 1.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,8 +96,6 @@ def _run(m: SequenceMeasurements, config: EKFConfig) -> EKFTrajectory:
     yaws = [tuple(k for k, i in enumerate(s.indices) if i == YAW) for s in m.streams]
     accepted, rejected = [0] * (k_gpr + 1), [0] * (k_gpr + 1)
     gpr = m.gpr
-    if gpr is not None:
-        steps, variances, headings = gpr.step.tolist(), gpr.variance.tolist(), gpr.yaw.tolist()
     gpr_select, gpr_pick = selector((X, Y)), eye[[X, Y]]
     out_state = np.full((n, 8), np.nan)  # the rows before the start stay NaN
     out_covariance = np.full((n, 3, 3), np.nan)
@@ -114,12 +111,9 @@ def _run(m: SequenceMeasurements, config: EKFConfig) -> EKFTrajectory:
             else:
                 rejected[k] += 1
             continue
-        if gpr is not None and previous is not None and math.isfinite(steps[i]):
-            d, heading = steps[i], headings[i]
-            if not math.isfinite(heading):
-                heading = float(ekf._x[YAW])
-            z = np.array((previous[0] + d * math.cos(heading), previous[1] + d * math.sin(heading)))
-            if ekf._correct(gpr_select, gpr_pick, z, eye[:2, :2] * variances[i], ()):
+        z = None if gpr is None or previous is None else gpr.position(i, previous, float(ekf._x[YAW]))
+        if z is not None:
+            if ekf._correct(gpr_select, gpr_pick, np.array(z), eye[:2, :2] * gpr.variance[i], ()):
                 accepted[k] += 1
             else:
                 rejected[k] += 1
