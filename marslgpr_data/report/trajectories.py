@@ -83,19 +83,22 @@ class TrajectoryTable:
             return columns + sites
         return columns + sites[-1:]
 
+    def _runs(self, method: str, column: Column) -> list[TrajectoryResult] | None:
+        """``method``'s scored runs on the column's sequences; None if it lacks one."""
+        runs = [self.results[method].get(s) for s in column.sequences]
+        return None if any(r is None for r in runs) else runs  # type: ignore[return-value]
+
     def ate_m(self, method: str, column: Column) -> float:
         """RMSE ATE (m) of ``method`` over every pose of the column's sequences (NaN if it lacks one)."""
-        runs = [self.results[method].get(s) for s in column.sequences]
-        if any(r is None for r in runs):
+        runs = self._runs(method, column)
+        if runs is None:
             return math.nan
-        errors = np.concatenate([r.ate.errors for r in runs if r is not None])
+        errors = np.concatenate([r.ate.errors for r in runs])
         return float(np.sqrt(np.mean(np.square(errors)))) if errors.size else math.nan
 
     def drift_percent(self, method: str, column: Column) -> float:
-        runs = [self.results[method].get(s) for s in column.sequences]
-        if any(r is None for r in runs):
-            return math.nan
-        return float(np.mean([r.drift.drift_percent for r in runs if r is not None]))
+        runs = self._runs(method, column)
+        return math.nan if runs is None else float(np.mean([r.drift.drift_percent for r in runs]))
 
     def seconds(self, method: str) -> float:
         """Mean wall time of the filter a sequence (NaN where it ran on none)."""
@@ -104,17 +107,22 @@ class TrajectoryTable:
 
     def _table(self, value: Callable[[str, Column], float], digits: int) -> list[str]:
         columns = self.columns
+        figures = {(m, c.label): value(m, c) for m in self.methods for c in columns}
+        oracle = ekf_method(ORACLE)
+        best = {
+            c.label: min(
+                (figures[m, c.label] for m in self.methods if m != oracle and math.isfinite(figures[m, c.label])),
+                default=math.nan,
+            )
+            for c in columns
+        }
         lines = ["| Method | " + " | ".join(c.label for c in columns) + " |", "|---|" + "---:|" * len(columns)]
         for method in self.methods:
             cells = []
             for column in columns:
-                v = value(method, column)
-                best = min(
-                    (value(m, column) for m in self.methods if m != ekf_method(ORACLE)),
-                    key=lambda x: x if math.isfinite(x) else math.inf,
-                )
+                v = figures[method, column.label]
                 text = "-" if not math.isfinite(v) else f"{v:.{digits}f}"
-                if method != ekf_method(ORACLE) and math.isfinite(v) and v == best:
+                if method != oracle and math.isfinite(v) and v == best[column.label]:
                     text = f"**{text}**"
                 cells.append(text)
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
@@ -202,17 +210,15 @@ def published_ate_markdown() -> list[str]:
 
 
 def score_trajectory(method: str, path: Path, trajectory: EKFTrajectory, seconds: float) -> TrajectoryResult:
-    """ATE (aligned in yaw) and drift of ``trajectory`` against the file's reference at its stamps."""
+    """ATE (aligned in yaw) and drift of ``trajectory`` (``run_ekf``'s: a row per GPR stamp)
+    against the file's reference on the same rows."""
     with open_sequence(path) as f:
         stamps = f.read("gpr/stamps")
         position = f.read("aligned/position")[:, :2].astype(np.float64)
         valid = f.read("aligned/valid").astype(bool)
     reference = np.where(valid[:, None], position, np.nan)
-    if trajectory.stamps.shape != stamps.shape or not np.array_equal(trajectory.stamps, stamps):
-        reference = np.stack(
-            [np.interp(trajectory.stamps, stamps, reference[:, i], left=np.nan, right=np.nan) for i in range(2)],
-            axis=1,
-        )
+    if not np.array_equal(trajectory.stamps, stamps):
+        raise ParameterError("trajectory", f"must have one row per gpr/stamps row of {path}, as run_ekf gives")
     ate = AbsoluteTrajectoryError(align=True).compute(trajectory.position, reference, stamps=trajectory.stamps)
     drift = drift_per_metre(trajectory.position, reference)
     return TrajectoryResult(method, trajectory.sequence, trajectory, reference, ate, drift, seconds)
