@@ -11,7 +11,7 @@ import click
 
 from ..errors import UsageError
 from ._common import app, note, quiet, say, stderr
-from .baselines import TrainingDisplay, read_config_file
+from .baselines import MODEL_NAMES, TrainingDisplay, read_config_file
 
 DEMO_SIZES: dict[str, dict[str, Any]] = {
     "quick": {"sequences": 8, "duration": 150.0, "gprformer_epochs": 4, "wick_epochs": 2},
@@ -74,23 +74,24 @@ def _run_reproduce(data: Path, out: Path, stopped: str, **kwargs: Any) -> Any:
     """``reproduce`` with a progress display a stage; ``stopped`` is what Ctrl-C prints."""
     from ..report import Callbacks, reproduce
 
-    display: list[Any] = []
+    display: TrainingDisplay | None = None  # made on a training stage's first step
 
     def stage(what: str) -> None:
-        for d in display:
-            d.stop()
-        display.clear()
+        nonlocal display
+        if display is not None:
+            display.stop()
+        display = None
         note(f"== {what}")
-        if what.startswith("training"):
-            display.append(TrainingDisplay())
 
     def step(p: Any) -> None:
-        if display:
-            display[0].on_step(p)
+        nonlocal display
+        if display is None:
+            display = TrainingDisplay()
+        display.on_step(p)
 
     def epoch(r: Any) -> None:
-        if display:
-            display[0].on_epoch(r)
+        if display is not None:
+            display.on_epoch(r)
 
     try:
         return reproduce(data, out, callbacks=Callbacks(stage, step, epoch), **kwargs)
@@ -98,8 +99,8 @@ def _run_reproduce(data: Path, out: Path, stopped: str, **kwargs: Any) -> Any:
         note(stopped)
         raise
     finally:
-        for d in display:
-            d.stop()
+        if display is not None:
+            display.stop()
 
 
 def _summary(report: Any) -> None:
@@ -124,7 +125,7 @@ def _summary(report: Any) -> None:
     "--config",
     "config_files",
     multiple=True,
-    type=(click.Choice(["gprformer", "wick"]), click.Path(path_type=Path)),
+    type=(click.Choice(MODEL_NAMES), click.Path(path_type=Path)),
     metavar="MODEL FILE",
     help="A TOML or JSON table of config keys for MODEL's training (repeatable).",
 )
