@@ -26,7 +26,7 @@ from ..baselines.run_evaluation import PREDICTIONS, evaluate_runs, run_titles
 from ..baselines.runs import Run, open_run
 from ..baselines.training import EpochRecord, StepProgress, train
 from ..baselines.wheels import oracle
-from ..datasets import SequenceDataset
+from ..datasets import FilterChain, SequenceDataset
 from ..datasets.sequence_dataset import converted_sequences
 from ..errors import UsageError
 from .ablations import SWEEPS, ablation_markdown, all_rmse, sweep_markdown, variants
@@ -211,18 +211,15 @@ def _variants(
     scored = evaluate_runs([r.path for r in runs], data, split="test", device="cpu", plots=False)
     figures = {v.label: all_rmse(scored, t) for v, t in zip(chosen, run_titles(runs), strict=True)}
     default = all_rmse(table, gprformer[0]) if gprformer else float("nan")
-    default_k = float(gprformer[1].config.window) if gprformer else 10.0
-    default_alpha = gprformer[1].config.alpha if gprformer else None
     written = []
     if any(v.sweep is None for v in chosen):
         ablation = {"GPRFormer (all components)": default} | {v.label: figures[v.label] for v in chosen if not v.sweep}
         written.append(write_text(out / "ablation.md", ablation_markdown(ablation)))
     for sweep in dict.fromkeys(v.sweep for v in chosen if v.sweep):
         ours = {float(v.value): figures[v.label] for v in chosen if v.sweep == sweep and v.value is not None}
-        if sweep == "k" and gprformer is not None:
-            ours[default_k] = default  # the report's GPRFormer is the sweep's point at its k
-        if sweep == "alpha" and default_alpha is not None:
-            ours[float(default_alpha)] = default
+        own = base.get(SWEEPS[sweep][0])
+        if gprformer is not None and own is not None:
+            ours[float(own)] = default  # the report's GPRFormer is the sweep's point at its own value
         written.append(write_text(out / f"sweep-{sweep}.md", sweep_markdown(sweep, ours)))
         if plots:
             from .plots import plot_sweep
@@ -240,14 +237,13 @@ def _bscan_picture(files: Mapping[str, Path], sites: Mapping[str, str], path: Pa
 
     ranked = sorted(files, key=lambda s: ({"wash": 0, "sand": 1}.get(sites.get(s, ""), 2), s))
     raw = SequenceDataset(files[ranked[0]], window=10, filters=None)
-    filtered = SequenceDataset(files[ranked[0]], window=10, filters="paper")
-    i = len(raw) // 2
-    sample = raw[i]
+    sample = raw[len(raw) // 2]
+    bscan = sample["bscan"].numpy()
     site = sites.get(ranked[0])
     return plot_bscans(
         path,
-        sample["bscan"].numpy(),
-        filtered[i]["bscan"].numpy(),
+        bscan,
+        FilterChain.paper()(bscan),
         f"{sample['sequence']}{f' ({site})' if site else ''}, traces {sample['index']} to {sample['index'] + 9}",
     )
 
