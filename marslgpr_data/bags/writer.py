@@ -3,6 +3,10 @@
 ROS2 MCAP storage is written by the ``mcap`` package as rosbag2 writes it by default: chunked,
 with a CRC over every chunk, the data section and the summary, so a reader can tell a damaged
 chunk from a good one. rosbags writes the bag directory and its ``metadata.yaml`` around it.
+
+``compress`` writes the chunks compressed as the recorders can: lz4 for ROS1 (``rosbag record
+--lz4``), zstd for MCAP storage (``ros2 bag record --storage-preset-profile zstd_fast``).
+SQLite storage is never compressed (rosbag2 compresses only whole files or single messages).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from rosbags.interfaces import Connection, MessageDefinitionFormat
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
-from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
 from ..errors import ParameterError
 from .formats import BagFormat
@@ -82,15 +86,20 @@ class _Ros2BagWriter(Ros2Writer):
 class BagWriter:
     """Write serialized messages of several topics into a bag of one format."""
 
-    def __init__(self, path: Path, fmt: BagFormat) -> None:
+    def __init__(self, path: Path, fmt: BagFormat, compress: bool = False) -> None:
         self.path = path
         self.format = fmt
         self._typestore = typestore(fmt.ros_version)
         if fmt is BagFormat.ROS1:
-            self._writer: Ros1Writer | Ros2Writer = Ros1Writer(path)
+            ros1 = Ros1Writer(path)
+            if compress:
+                ros1.set_compression(Ros1Writer.CompressionFormat.LZ4)
+            self._writer: Ros1Writer | Ros2Writer = ros1
         else:
             plugin = StoragePlugin.MCAP if fmt is BagFormat.ROS2_MCAP else StoragePlugin.SQLITE3
             self._writer = _Ros2BagWriter(path, version=ROS2_BAG_VERSION, storage_plugin=plugin)
+            if compress and fmt is BagFormat.ROS2_MCAP:
+                self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Connection] = {}
 
     def __enter__(self) -> Self:

@@ -63,6 +63,13 @@ class FormatList(click.ParamType):
     help="Also write the two ZED image topics into the bags (about 2.2 GB a minute per bag format); "
     "the cmu-gpr files get no camera images.",
 )
+@click.option(
+    "--compress/--no-compress",
+    default=False,
+    show_default=True,
+    help="Compress the bags' chunks as their recorders can: lz4 for ros1, zstd for ros2-mcap "
+    "(ros2-sqlite is never compressed).",
+)
 @click.option("--seed", default=0, show_default=True, help="Random seed; the same seed writes the same data.")
 @click.option(
     "--test-sequences",
@@ -76,6 +83,7 @@ def synth(
     sites: str,
     formats: tuple[tuple[Any, ...], ...],
     cameras: bool,
+    compress: bool,
     seed: int,
     test_sequences: int | None,
 ) -> None:
@@ -94,7 +102,7 @@ def synth(
 
     chosen = list(dict.fromkeys(f for group in formats for f in group))
     site_names = [s.strip() for s in sites.split(",") if s.strip()]
-    config = SynthConfig(duration_s=duration, cameras=cameras)
+    config = SynthConfig(duration_s=duration, cameras=cameras, compress=compress)
     progress = progress_messages()
     announced: list[bool] = []
 

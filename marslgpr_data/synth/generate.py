@@ -222,6 +222,7 @@ def _write_sequence(
         "start_time": plan.start.isoformat(),
         "formats": [f.value for f in fmts],
         "cameras": config.cameras and bool(bags),  # the CMU-GPR layout gets no images
+        "compressed": config.compress and bool(bags),
         "slip_mean": float(seq.slip.mean()),
         "message_counts": seq.message_counts(),
     }

@@ -102,7 +102,7 @@ def write_bags(
     with ExitStack() as stack:
         writers: dict[int, list[BagWriter]] = {v: [] for v in builders}
         for fmt, path in zip(formats, paths, strict=True):
-            writer = stack.enter_context(BagWriter(path, fmt))
+            writer = stack.enter_context(BagWriter(path, fmt, sequence.config.compress))
             for role in roles:
                 spec = topics.role(role)
                 writer.add_topic(spec.topic, spec.msgtype)

@@ -31,6 +31,8 @@ class SynthConfig:
 
     duration_s: float = 120.0
     cameras: bool = False
+    compress: bool = False
+    """Compress the bags' chunks as their recorders can (ROS1 lz4, MCAP zstd; SQLite never is)."""
     camera_size: tuple[int, int] = (1280, 720)
     quirks: DriverQuirks = field(default_factory=DriverQuirks)
     sensors: SensorSettings = field(default_factory=SensorSettings)
