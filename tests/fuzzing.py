@@ -6,8 +6,9 @@ A conversion of a damaged bag must end in one of:
 - ``error``: a failed result with a one-line message (the sequence refused);
 - ``identical``: the same arrays as from the pristine bag (the damage hit bytes it never uses);
 - ``warned``: different arrays, and the file records a warning that says what was lost;
-- ``unprotected``: different arrays without a warning, where the format carries no checksum
-  over the damaged byte (ROS1 and SQLite have none; MCAP has none outside its chunks' records).
+- ``unprotected``: different arrays without a warning, where no checksum the conversion checked
+  covers the damaged byte (ROS1 and SQLite have none; MCAP has none outside its chunks' records,
+  and the index reader checks the CRC only of the chunks it reads whole: the compressed ones).
 
 Anything else is a defect: ``silent`` (different arrays although a checksum covers the byte),
 ``unexpected`` (the converter's catch-all caught an exception nobody foresaw), ``crash`` (an
@@ -76,14 +77,17 @@ def random_damage(size: int, rng: np.random.Generator) -> Damage:
     return Damage(kind, size, int(rng.integers(1, 64 << 10)))
 
 
-def mcap_covered(path: Path) -> list[range]:
-    """Byte ranges of an MCAP file that a CRC covers: each chunk's records and its CRC field."""
+def mcap_covered(path: Path, reader: str = "library") -> list[range]:
+    """Byte ranges of an MCAP file that a CRC covers: each chunk's records and its CRC field.
+    Read by the ``index`` path, only compressed chunks are read whole and their CRC checked."""
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     covered = []
     for chunk in summary.chunk_indexes if summary else []:
+        if reader == "index" and not chunk.compression:
+            continue
         # opcode (1) + record length (8) + start, end (16) + uncompressed size (8), then the CRC (4)
         crc_at = chunk.chunk_start_offset + 1 + 8 + 16 + 8
         records_end = chunk.chunk_start_offset + chunk.chunk_length
@@ -91,14 +95,15 @@ def mcap_covered(path: Path) -> list[range]:
     return covered
 
 
-def checksummed(storage: Path, damage: Damage) -> bool:
-    """Whether a checksum of the format covers every byte the damage changed."""
+def checksummed(storage: Path, damage: Damage, reader: str) -> bool:
+    """Whether a checksum that ``reader`` (a file's ``reader`` attribute) checks covers every byte
+    the damage changed."""
     if storage.suffix != ".mcap":
         return False
     touched = damage.bytes_touched(storage.stat().st_size)
     if not touched:
         return False
-    return any(touched.start >= r.start and touched.stop <= r.stop for r in mcap_covered(storage))
+    return any(touched.start >= r.start and touched.stop <= r.stop for r in mcap_covered(storage, reader))
 
 
 def arrays_of(path: Path) -> dict[str, np.ndarray]:
@@ -134,7 +139,8 @@ def classify(
         return "identical", ""
     with open_sequence(result.output) as f:
         warnings = f.attrs.get("warnings", [])
+        reader = f.provenance.reader
     lost = [w for w in warnings if "messages the bag declares" in w]
     if lost:
         return "warned", lost[0]
-    return ("silent" if checksummed(storage, damage) else "unprotected"), "; ".join(warnings)
+    return ("silent" if checksummed(storage, damage, reader) else "unprotected"), "; ".join(warnings)

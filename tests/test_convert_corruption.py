@@ -90,19 +90,35 @@ def test_synth_writes_mcap_as_rosbag2_does_chunked_with_crcs(pristine: tuple[Pat
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_flipped_bytes_in_a_chunked_mcap_are_caught_by_its_crc(
+def test_flipped_bytes_in_a_chunked_mcap_are_caught_by_its_crc_with_checksums(
     pristine: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str], seed: int
 ) -> None:
-    """Flips in the first 4 KiB used to convert with exit 0 and silently different data."""
+    """Flips in the first 4 KiB used to convert with exit 0 and silently different data.
+    ``--checksums`` reads every chunk whole, by the library's path, which checks its CRC."""
     home, bag = _one_format(pristine, BagFormat.ROS2_MCAP, tmp_path)
     storage = fuzzing.storage_file(bag)
     (chunk, *_) = fuzzing.mcap_covered(storage)
     rng = np.random.default_rng(seed)
     fuzzing.Damage("flip", max(chunk.start + 8, 200), 4096 - 200).apply(storage, rng)  # inside the first chunk
-    assert main(["convert", str(home), str(tmp_path / "h5")]) == 1
+    assert main(["convert", str(home), str(tmp_path / "h5"), "--checksums"]) == 1
     (line,) = _errors(capsys)
     assert str(bag) in line and "checksum mismatch" in line.lower(), line
     assert not list((tmp_path / "h5").glob("*.h5"))
+
+
+def test_the_index_reader_checks_the_crc_of_the_compressed_chunks_it_reads_whole(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    raw = tmp_path / "raw"
+    config = SynthConfig(duration_s=10.0, compress=True)
+    synthesize(raw, sequences=1, sites=["sand"], formats=[BagFormat.ROS2_MCAP], config=config, seed=8)
+    (home,) = [p for p in raw.iterdir() if p.is_dir()]
+    storage = fuzzing.storage_file(BagFormat.ROS2_MCAP.bag_path(home, home.name))
+    (chunk, *_) = fuzzing.mcap_covered(storage, reader="index")
+    fuzzing.Damage("flip", chunk.start + 200, 64).apply(storage, np.random.default_rng(0))
+    assert main(["convert", str(home), str(tmp_path / "h5")]) == 1
+    (line,) = _errors(capsys)
+    assert str(storage.parent) in line and ("checksum mismatch" in line.lower() or "decompress" in line.lower()), line
 
 
 def test_messages_lost_from_a_damaged_bag_are_refused_with_the_counts(

@@ -274,9 +274,11 @@ def test_a_changed_topic_file_is_not_skipped(raw: tuple[Path, str, str], tmp_pat
     ticks.write_text(default_topics_path().read_text().replace('units = "radians"', 'units = "ticks"'))
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["converted"]
     assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["skipped"]
-    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks, checksums=False)] == [
+    # Asking for every source's sha256 makes the file again; a file that has them serves a run without.
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks, checksums=True)] == [
         "converted"
     ]
+    assert [r.status for r in convert(root, tmp_path / "h5", sequences=[first], topics=ticks)] == ["skipped"]
 
 
 def test_a_reference_topic_shared_with_a_role_feeds_both(raw: tuple[Path, str, str], tmp_path: Path) -> None:

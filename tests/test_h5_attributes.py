@@ -19,6 +19,7 @@ import pytest
 from marslgpr_data.checksums import sha256
 from marslgpr_data.cli import main
 from marslgpr_data.convert import ConvertParams, ConvertStatus, convert
+from marslgpr_data.convert.identity import recorded_rereader
 from marslgpr_data.errors import ConfigError, DataError, MarsLGPRError, ParameterError
 from marslgpr_data.h5 import open_sequence
 from marslgpr_data.h5.attributes import GROUP_DESCRIPTIONS, ROOT_ATTRIBUTES, Provenance
@@ -76,7 +77,11 @@ def test_sources_are_relative_to_one_recorded_root(converted: tuple[Path, Path])
     assert {s.location(made.source_root).resolve() for s in made.sources} == {
         p.resolve() for p in (raw / made.sequence).rglob("*") if p.suffix in (".bag", ".txt")
     }
-    assert all(s.sha256 and len(s.sha256) == 64 for s in made.sources)
+    # By default a bag is read in part and not hashed; the pose file, read whole, is.
+    for source in made.sources:
+        bag = source.path.endswith(".bag")
+        assert source.partial == bag and (source.sha256 is None) == bag, source
+    assert made.reader == "index" and made.read_digest is not None and len(made.read_digest) == 64
 
 
 def test_parameters_and_platform_rebuild_from_the_file(converted: tuple[Path, Path]) -> None:
@@ -115,15 +120,55 @@ def test_bad_parameters_are_the_packages_errors_naming_the_parameter(kwargs: dic
     assert str(caught.value).startswith(f"{parameter} ") and "--" not in str(caught.value)
 
 
-def test_a_touched_source_with_the_same_content_is_not_a_change(converted: tuple[Path, Path], tmp_path: Path) -> None:
+def _flip_in_first_gpr_record(bag: Path) -> None:
+    """Change one sample of the bag's first GPR message, keeping its size and time."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == "/gpr/traces"]
+        _, _, raw = next(reader.messages(connections=connections))
+    stat = bag.stat()
+    data = bytearray(bag.read_bytes())
+    at = data.find(bytes(raw))
+    assert at > 0
+    data[at + len(raw) - 2] ^= 0x01
+    bag.write_bytes(bytes(data))
+    os.utime(bag, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+
+
+def test_a_touched_bag_with_the_same_records_is_not_a_change(converted: tuple[Path, Path], tmp_path: Path) -> None:
+    """By default a bag is identified by the records read: a touch alone is not a change,
+    a changed record read is, in validate and in a re-run of convert alike."""
     raw, output = _copy_world(converted, tmp_path)
     with open_sequence(output) as f:
         made = f.provenance
+    (bag_source,) = [s for s in made.sources if s.partial]
+    bag = bag_source.location(made.source_root)
+    os.utime(bag, ns=(bag_source.mtime_ns + 10**9, bag_source.mtime_ns + 10**9))
+    assert validate_file(output, reread_of=recorded_rereader) == []
+    assert main(["validate", str(output.parent)]) == 0
+    (again,) = convert(raw, output.parent)
+    assert again.status is ConvertStatus.SKIPPED
+    _flip_in_first_gpr_record(bag)
+    (problem,) = validate_file(output, reread_of=recorded_rereader)
+    assert "the records the conversion read changed" in problem and str(bag) in problem
+    (again,) = convert(raw, output.parent)
+    assert again.status is ConvertStatus.CONVERTED
+
+
+def test_with_checksums_a_touched_source_is_compared_by_sha256(converted: tuple[Path, Path], tmp_path: Path) -> None:
+    raw = converted[0]
+    shutil.copytree(raw, tmp_path / "raw", copy_function=shutil.copy2)
+    (result,) = convert(tmp_path / "raw", tmp_path / "h5", checksums=True)
+    output = result.output
+    with open_sequence(output) as f:
+        made = f.provenance
+    assert made.checksums and made.reader == "library"
+    assert all(s.sha256 is not None and len(s.sha256) == 64 for s in made.sources)
     bag = made.sources[0].location(made.source_root)
     os.utime(bag, ns=(made.sources[0].mtime_ns + 10**9, made.sources[0].mtime_ns + 10**9))
     assert validate_file(output, deep=True) == validate_file(output) == []
-    assert main(["validate", str(output.parent)]) == 0
-    (again,) = convert(raw, output.parent)
+    (again,) = convert(tmp_path / "raw", output.parent, checksums=True)
     assert again.status is ConvertStatus.SKIPPED
     with bag.open("r+b") as f:  # same size and time, other bytes: only the sha256 sees it
         f.seek(100)
@@ -135,16 +180,15 @@ def test_a_touched_source_with_the_same_content_is_not_a_change(converted: tuple
     assert "content changed" in problem and str(bag) in problem
 
 
-def test_without_a_recorded_sha256_a_touched_source_is_reported(converted: tuple[Path, Path], tmp_path: Path) -> None:
-    raw = converted[0]
-    shutil.copytree(raw, tmp_path / "raw", copy_function=shutil.copy2)
-    (result,) = convert(tmp_path / "raw", tmp_path / "h5", checksums=False)
-    with open_sequence(result.output) as f:
+def test_without_a_way_to_read_it_again_a_touched_bag_is_reported(converted: tuple[Path, Path], tmp_path: Path) -> None:
+    _, output = _copy_world(converted, tmp_path)
+    with open_sequence(output) as f:
         made = f.provenance
-    assert all(s.sha256 is None for s in made.sources)
-    bag = made.sources[0].location(made.source_root)
-    os.utime(bag, ns=(made.sources[0].mtime_ns + 10**9, made.sources[0].mtime_ns + 10**9))
-    (problem,) = validate_file(result.output, deep=True)
+    (bag_source,) = [s for s in made.sources if s.partial]
+    assert bag_source.sha256 is None
+    bag = bag_source.location(made.source_root)
+    os.utime(bag, ns=(bag_source.mtime_ns + 10**9, bag_source.mtime_ns + 10**9))
+    (problem,) = validate_file(output, deep=True)  # no reread_of: h5 alone cannot read a bag
     assert str(bag) in problem and "no sha256 was recorded" in problem
 
 

@@ -1,23 +1,45 @@
 """One reader over ROS1 bags (one or several split files), ROS2 bag directories and standalone
-``.mcap`` / ``.db3`` files, streaming, built on ``rosbags.highlevel.AnyReader``.
+``.mcap`` / ``.db3`` files, streaming, by one of two paths:
+
+- ``index``: ROS1 bags and MCAP files (standalone or a rosbag2 bag's storage) are read through
+  their own indexes, only the wanted messages' records (``ros1_index``, ``mcap_index``);
+- ``library``: ``rosbags.highlevel.AnyReader``, for SQLite storage (its query already reads only
+  the wanted topics), for whatever the index path does not recognise, and on request.
+
+Both give the same messages in the same order. ``reader="auto"`` takes the index path where it
+applies and falls back to the library, saying why in ``path``; the index path can also give up
+mid-read (``IndexUnusable``), and the caller then reads again with ``reader="library"``.
 
 Types come from the definitions embedded in the bag, so custom messages such as
 ``husky_gpr/GPRTrace`` deserialize without their package. Every failure to read becomes a
 ``DataError`` naming the file and saying what to do; a reader never yields half a message.
+``digest`` is the sha256 of every message given (topic, log time and bytes, in order): what
+the conversion read of the bag, the same by either path.
 """
 
 from __future__ import annotations
 
+import hashlib
+import heapq
+import re
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Self
+from typing import NamedTuple, Self
 
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
+from rosbags.typesys.store import Typestore
 
 from ..errors import DataError, MarsLGPRError, ParameterError
+from .indexed import IndexedConnection, IndexUnusable, typestore_of
+from .mcap_index import McapIndexReader
+from .ros1_index import Ros1IndexReader
+
+READERS = ("auto", "library")
+"""``auto``: the bag's index where it can be used, else the library; ``library``: always rosbags."""
+INDEX, LIBRARY = "index", "library"
 
 
 @dataclass(frozen=True)
@@ -26,21 +48,56 @@ class TopicInfo:
     count: int
 
 
+class RawMessage(NamedTuple):
+    topic: str
+    msgtype: str
+    cdr: bool
+    """Serialized as CDR (ROS2), else as ROS1."""
+    log_ns: int
+    data: bytes | memoryview
+
+
 def _advice(message: str) -> str:
     if "not indexed" in message.lower():
         return "the ROS1 bag is not indexed (was the recording interrupted?): run `rosbag reindex` on it"
     return "the file may be truncated or corrupt: download it again (`marslgpr-data download --verify-only` checks it)"
 
 
+def _indexed_files(path: Path) -> list[Path]:
+    """The files of ``path`` the index path reads, or ``IndexUnusable`` saying why it cannot."""
+    if path.is_file():
+        if path.suffix in (".bag", ".mcap"):
+            return [path]
+        raise IndexUnusable(f"{path.suffix} files are read by the library")
+    metadata = path / "metadata.yaml"
+    text = metadata.read_text(encoding="utf-8", errors="replace") if metadata.is_file() else ""
+    if not re.search(r"storage_identifier:\s*['\"]?mcap", text):
+        raise IndexUnusable("SQLite storage is read by the library (its query reads only the wanted topics)")
+    files = sorted(path.glob("*.mcap"))
+    if not files or re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
+        raise IndexUnusable("the bag's files or messages are compressed one by one")
+    return files
+
+
 class BagReader:
     """Messages of chosen topics from one bag source, in log-time order."""
 
-    def __init__(self, paths: Sequence[Path]) -> None:
+    def __init__(self, paths: Sequence[Path], reader: str = "auto") -> None:
         if not paths:
             raise ParameterError("paths", "must name at least one bag file or directory")
+        if reader not in READERS:
+            raise ParameterError("reader", f"must be one of {', '.join(READERS)}, not {reader!r}")
         self.paths = [Path(p) for p in paths]
+        self.wanted_reader = reader
+        self.path = LIBRARY
+        """Which path reads the bag: ``index``, or ``library`` (with why, when ``auto`` fell back)."""
         self._reader: AnyReader | None = None
+        self._indexed: list[Ros1IndexReader | McapIndexReader] = []
         self._by_topic: dict[str, list[Connection]] = {}
+        self._indexed_by_topic: dict[str, list[tuple[int, IndexedConnection]]] = {}
+        self._digest = hashlib.sha256()
+        self.typestore: Typestore | None = None
+        """The types of the messages of the last ``raw_messages`` (the bag's own definitions)."""
 
     @property
     def name(self) -> str:
@@ -50,7 +107,27 @@ class BagReader:
         detail = " ".join(str(a) for a in exc.args) or type(exc).__name__
         return DataError(f"{self.name}: cannot {doing} ({detail}); {_advice(detail)}")
 
+    @property
+    def digest(self) -> str:
+        """The sha256 of the messages given so far (topic, log time, bytes)."""
+        return self._digest.hexdigest()
+
+    @property
+    def bytes_read(self) -> int | None:
+        """Bytes the index path read (None on the library path, which reads whole chunks)."""
+        return sum(r.bytes_read for r in self._indexed) if self.path == INDEX else None
+
     def __enter__(self) -> Self:
+        if self.wanted_reader == "auto":
+            try:
+                self._open_indexed()
+                self.path = INDEX
+                return self
+            except IndexUnusable as exc:
+                self._close_indexed()
+                self.path = f"{LIBRARY} ({exc})"
+            except OSError:
+                self._close_indexed()  # the library's open says what is wrong, its own way
         try:
             reader = AnyReader(self.paths)
             reader.open()
@@ -65,9 +142,25 @@ class BagReader:
             self._by_topic.setdefault(connection.topic, []).append(connection)
         return self
 
+    def _open_indexed(self) -> None:
+        files = [f for path in self.paths for f in _indexed_files(path)]
+        for file in files:
+            opener = Ros1IndexReader if file.suffix == ".bag" else McapIndexReader
+            self._indexed.append(opener(file))
+        for i, reader in enumerate(self._indexed):
+            for connection in reader.connections:
+                self._indexed_by_topic.setdefault(connection.topic, []).append((i, connection))
+
+    def _close_indexed(self) -> None:
+        for reader in self._indexed:
+            reader.close()
+        self._indexed.clear()
+        self._indexed_by_topic.clear()
+
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
+        self._close_indexed()
         if self._reader is not None:
             try:
                 self._reader.close()
@@ -76,29 +169,84 @@ class BagReader:
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
+        if self.path == INDEX:
+            return {
+                topic: TopicInfo(conns[0][1].msgtype, sum(c.count for _, c in conns))
+                for topic, conns in self._indexed_by_topic.items()
+            }
         return {
             topic: TopicInfo(conns[0].msgtype, sum(c.msgcount for c in conns))
             for topic, conns in self._by_topic.items()
         }
 
-    def messages(self, topics: Collection[str]) -> Iterator[tuple[str, int, object]]:
-        """Yield ``(topic, log_time_ns, message)`` for the given topics, deserialized."""
+    def raw_messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        """Every message of the given topics, serialized, in log-time order (``decode`` makes
+        one a message object; ``bulk`` decodes many of one layout at once).
+
+        On the index path a record that is not what the index says raises ``IndexUnusable``
+        (nothing wrong is given): read again with ``reader="library"``.
+        """
+        if self.path == INDEX:
+            yield from self._indexed_raw(topics)
+            return
         reader = self._reader
         if reader is None:
             raise RuntimeError("BagReader is not open")
         connections = [c for t in topics for c in self._by_topic.get(t, [])]
         if not connections:
             return
-        cdr = {id(c): getattr(c.ext, "serialization_format", "ros1") == "cdr" for c in connections}
-        store = reader.typestore
+        self.typestore = reader.typestore
+        kinds = {
+            id(c): (c.topic, c.msgtype, getattr(c.ext, "serialization_format", "ros1") == "cdr") for c in connections
+        }
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
-                if cdr[id(connection)]:
-                    msg = store.deserialize_cdr(raw, connection.msgtype)
-                else:
-                    msg = store.deserialize_ros1(raw, connection.msgtype)
-                yield connection.topic, timestamp, msg
+                self._account(connection.topic, timestamp, raw)
+                yield RawMessage(*kinds[id(connection)], timestamp, raw)
         except MarsLGPRError:
             raise
         except Exception as exc:
             raise self._fail(exc, "read the bag") from exc
+
+    def _indexed_raw(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        wanted = [pair for topic in topics for pair in self._indexed_by_topic.get(topic, [])]
+        if not wanted:
+            return
+        self.typestore = typestore_of(connection for _, connection in wanted)
+        by_file: dict[int, dict[int, IndexedConnection]] = {}
+        for i, connection in wanted:
+            by_file.setdefault(i, {})[connection.id] = connection
+
+        def stream(i: int) -> Iterator[RawMessage]:
+            for cid, timestamp, data in self._indexed[i].messages(by_file[i]):
+                c = by_file[i][cid]
+                yield RawMessage(c.topic, c.msgtype, c.cdr, timestamp, data)
+
+        try:
+            for message in heapq.merge(*map(stream, sorted(by_file)), key=lambda m: m.log_ns):
+                self._account(message.topic, message.log_ns, message.data)
+                yield message
+        except (MarsLGPRError, IndexUnusable):
+            raise
+        except OSError as exc:
+            raise self._fail(exc, "read the bag") from exc
+
+    def decode(self, message: RawMessage) -> object:
+        """The message object of a raw message (the bag's own type definitions)."""
+        try:
+            if message.cdr:
+                return self.typestore.deserialize_cdr(message.data, message.msgtype)
+            return self.typestore.deserialize_ros1(message.data, message.msgtype)
+        except Exception as exc:  # a damaged message fails in the deserializer, in any way
+            if self.path == INDEX:  # a record the index vouched for
+                raise IndexUnusable(f"a message does not deserialize ({exc})") from exc
+            raise self._fail(exc, "read the bag") from exc
+
+    def messages(self, topics: Collection[str]) -> Iterator[tuple[str, int, object]]:
+        """Yield ``(topic, log_time_ns, message)`` for the given topics, deserialized."""
+        for message in self.raw_messages(topics):
+            yield message.topic, message.log_ns, self.decode(message)
+
+    def _account(self, topic: str, timestamp: int, raw: bytes | memoryview) -> None:
+        self._digest.update(f"{topic}\0{timestamp}\0{len(raw)}\0".encode())
+        self._digest.update(raw)

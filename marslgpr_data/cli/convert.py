@@ -68,9 +68,20 @@ from ._common import (
 )
 @click.option(
     "--checksums/--no-checksums",
-    default=True,
+    default=False,
     show_default=True,
-    help="Record the sha256 of every source file (reads the whole bag, images included).",
+    help="Hash every byte of every source (the whole bag, images included) and read bags by the library's "
+    "path, which checks MCAP chunk CRCs. Without it a bag is read through its index, only the wanted "
+    "messages, and identified by size, time, a digest of what was read and the sha256 `download` verified.",
+)
+@click.option(
+    "--reader",
+    type=click.Choice(["auto", "library"]),
+    default="auto",
+    show_default=True,
+    help="How to read a bag: auto reads ROS1 and MCAP bags through their own index (only the wanted "
+    "records) and falls back to the library where it cannot; library always uses rosbags' reader. "
+    "Both give the same file; --verbose says which ran.",
 )
 @click.option(
     "--allow-partial",
@@ -101,6 +112,7 @@ def convert(
     overwrite: bool,
     keep_raw: bool,
     checksums: bool,
+    reader: str,
     allow_partial: bool,
     gpr_bound: float | None,
     stack: int | None,
@@ -156,6 +168,7 @@ def convert(
             params=params,
             checksums=checksums,
             allow_partial=allow_partial,
+            reader=reader,
             sequences=sequences or None,
             fmt=fmt,
             workers=workers,
@@ -193,7 +206,10 @@ def _what_was_done(result: Any, job: Any) -> str:
     log = job.source.describe()
     if result.status is ConvertStatus.CONVERTED:
         traces = plural(result.counts.get("gpr_traces", 0), "GPR trace")
-        return f"{result.name}: read {log} (described by {job.topics.source}); wrote {result.output} ({traces})"
+        return (
+            f"{result.name}: read {log} (described by {job.topics.source}; by the {result.reader} path); "
+            f"wrote {result.output} ({traces})"
+        )
     return f"{result.name}: failed reading {log}"
 
 
@@ -340,13 +356,16 @@ def info(paths: tuple[Path, ...], as_json: bool) -> None:
 @app.command()
 @click.argument("dest", type=click.Path(path_type=Path))
 @click.option(
-    "--checksums", is_flag=True, help="Also recompute the sha256 of every source still present (slow on large bags)."
+    "--checksums",
+    is_flag=True,
+    help="Also recompute the sha256 of every source still present that has one recorded (slow on large bags).",
 )
 def validate(dest: Path, checksums: bool) -> None:
     """Re-check every converted file in DEST (or one FILE.h5): schema, checksums, stamps, sources.
 
     Prints each file's verdict and the problems of an invalid one; exit 1 if any is invalid.
     """
+    from ..convert.identity import recorded_rereader
     from ..h5.validate import validate_file
 
     files = h5_files([dest], "validate")
@@ -358,7 +377,9 @@ def validate(dest: Path, checksums: bool) -> None:
         task = progress.add_task("validating", total=total)
         for i, path in enumerate(files, 1):
             progress.update(task, description=f"validating {path.name} ({i} of {len(files)})")
-            problems = validate_file(path, deep=checksums, on_bytes=lambda n: progress.advance(task, n))
+            problems = validate_file(
+                path, deep=checksums, on_bytes=lambda n: progress.advance(task, n), reread_of=recorded_rereader
+            )
             bad += bool(problems)
             if problems:
                 click.echo(f"INVALID {path}")

@@ -43,7 +43,10 @@ class CmuGprSource:
     def describe(self) -> str:
         return f"the CMU-GPR {'archive' if self.format == CMU_GPR_ZIP else 'folder'} {self.path}"
 
-    def read(self, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams:
+    def read(
+        self, topics: TopicMap, allow_partial: bool, progress: Progress | None, reader: str = "auto"
+    ) -> RawStreams:
+        """The CSV files, read whole (``reader`` concerns bags only)."""
         folder = self.folder()
         log = read_cmu_gpr(folder)
         if progress is not None:
@@ -70,4 +73,5 @@ class CmuGprSource:
             reference_source=folder.location(CMU_GPR_FILES["total_station"][0]),
             warnings=warnings,
             counts=dict(log.counts),
+            reader="csv",
         )

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
+from ..bags.formats import FILE_SUFFIXES
 from ..h5.attributes import Provenance, Source
 from ..topics import TopicMap
 from .params import ConvertParams
@@ -29,10 +30,16 @@ class ConvertJob:
     dataset: str = "marslgpr"
     split: str | None = None
     """train, test or None: from the manifest that lists the sequence (see ``catalogue``)."""
-    checksums: bool = True
-    """Record each source's sha256 (reads every byte of the log: a bag's images included)."""
+    checksums: bool = False
+    """Hash every byte of every source, a bag's images included, and read the bag by the
+    library's path, which checks each chunk's CRC where the format has one. Without it a bag is
+    read through its index where it can be, and identified by its size, time, the digest of the
+    records read and the sha256 ``download`` verified (see ``sequence.identify_sources``)."""
     allow_partial: bool = False
     """Convert what can be read of a damaged bag (messages lost are recorded as warnings)."""
+    reader: str = "auto"
+    """How to read a bag (``bags.reader.READERS``): ``auto``, or ``library`` to force rosbags'
+    reader. Either gives the same file; ``checksums`` implies ``library``."""
 
 
 class ConvertStatus(StrEnum):
@@ -52,6 +59,8 @@ class ConvertResult:
     counts: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    reader: str = ""
+    """How the log was read (``RawStreams.reader``): ``index``, ``library`` (and why), ``csv``."""
 
 
 def recorded_parameters(job: ConvertJob) -> dict[str, Any]:
@@ -63,7 +72,8 @@ def recorded_parameters(job: ConvertJob) -> dict[str, Any]:
 
 def provenance(job: ConvertJob) -> Provenance:
     """What a file converted by ``job`` records of its making, before the conversion's own
-    counts, warnings and source sha256: sources (size, time), parameters, topics."""
+    counts, warnings and source sha256: sources (size, time, read in part or whole),
+    parameters, topics."""
     files = job.source.files()
     root = Provenance.root_of(files)
     return Provenance(
@@ -74,8 +84,13 @@ def provenance(job: ConvertJob) -> Provenance:
         created=datetime.now(UTC).isoformat(timespec="seconds"),
         source_format=str(job.source.format),
         source_root=str(root),
-        sources=tuple(Source.of(p, root) for p in files),
+        sources=tuple(Source.of(p, root, partial=read_in_part(p)) for p in files),
         parameters=recorded_parameters(job),
         topics=job.topics.to_dict(),
         checksums=job.checksums,
     )
+
+
+def read_in_part(path: Path) -> bool:
+    """A bag's storage file: read only where the wanted messages are, never hashed by default."""
+    return path.suffix in FILE_SUFFIXES

@@ -63,6 +63,10 @@ class RawStreams:
     warnings: list[str] = field(default_factory=list)
     """What reading noticed: messages lost (only with ``allow_partial``), roles the log lacks."""
     counts: dict[str, int] = field(default_factory=dict)
+    reader: str = ""
+    """How the log was read: ``index`` or ``library`` for a bag (``bags.reader``), ``csv``."""
+    read_digest: str | None = None
+    """The sha256 of what the conversion read of a bag: every wanted message, in order."""
 
 
 class LogSource(Protocol):
@@ -79,4 +83,8 @@ class LogSource(Protocol):
         """A few words for messages: ``the ros1 bag /x/a.bag and the poses /x/a_poses.txt``."""
         ...
 
-    def read(self, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams: ...
+    def read(
+        self, topics: TopicMap, allow_partial: bool, progress: Progress | None, reader: str = "auto"
+    ) -> RawStreams:
+        """The sequence's streams; ``reader`` picks a bag's read path (``bags.reader.READERS``)."""
+        ...

@@ -5,17 +5,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from .. import interrupt
-from ..bags.reader import BagReader, TopicInfo
+from ..bags.indexed import IndexUnusable
+from ..bags.reader import LIBRARY, BagReader, RawMessage, TopicInfo
 from ..errors import ConfigError, DataError
 from ..topics import STREAM_ROLES, TopicMap
+from .decode import Extract
 from .poses import read_tum
 from .raw import IMU_COLUMNS, ODOM_COLUMNS, POSE_COLUMNS, Progress, RawStreams, Rows
-from .timeline import header_seconds
 
 
 @dataclass(frozen=True)
@@ -39,15 +37,41 @@ class RosSource:
         bag = f"the {self.format} bag {', '.join(str(p) for p in self.paths)}"
         return bag + (f" and the poses {self.pose_file}" if self.pose_file is not None else "")
 
-    def read(self, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams:
-        with BagReader(list(self.paths)) as reader:
-            raw = _read_bag(reader, topics, allow_partial, progress)
+    def read(
+        self, topics: TopicMap, allow_partial: bool, progress: Progress | None, reader: str = "auto"
+    ) -> RawStreams:
+        """The bag's streams, through its index where it can (``reader="auto"``), else the library.
+
+        An index that turns out not to match its records mid-read is given up: the bag is read
+        again from the start by the library, whose errors then say what is wrong with it.
+        """
+        try:
+            raw = self._read_bag(topics, allow_partial, progress, reader)
+        except IndexUnusable as exc:
+            raw = self._read_bag(topics, allow_partial, progress, LIBRARY)
+            raw.reader = f"{LIBRARY} (the index was given up mid-read: {exc})"
         if raw.reference is None:
             raw.reference = self._pose_file_rows(topics, raw.source)
             raw.reference_source = str(self.pose_file)
         else:
             raw.reference_source = f"{raw.source} topic {topics.reference_topic}"
         return raw
+
+    def _read_bag(self, topics: TopicMap, allow_partial: bool, progress: Progress | None, reader: str) -> RawStreams:
+        with BagReader(list(self.paths), reader) as bag:
+            raw = _read_bag(bag, topics, allow_partial, progress)
+            raw.reader, raw.read_digest = bag.path, bag.digest
+        return raw
+
+    def read_digest(self, topics: TopicMap) -> str:
+        """The sha256 of the wanted messages (``RawStreams.read_digest``), read again without
+        decoding a message into rows: whether a touched bag still holds what was converted."""
+        with BagReader(list(self.paths)) as bag:
+            by_topic, _ = _roles_by_topic(bag, topics)
+            for i, _ in enumerate(bag.raw_messages(list(by_topic))):
+                if i % 5000 == 0:
+                    interrupt.checkpoint()
+            return bag.digest
 
     def _pose_file_rows(self, topics: TopicMap, source: str) -> Rows:
         if self.pose_file is None:
@@ -121,88 +145,8 @@ def _check_counts(
     return lost
 
 
-class _Extract:
-    """Rows of each role from deserialized messages (their layout is the message type's)."""
-
-    def __init__(self, topics: TopicMap, source: str) -> None:
-        self.topics, self.source = topics, source
-        self.stamps: dict[str, list[float]] = {"gpr": [], "imu": [], "wheels": [], "odom": [], "reference": []}
-        self.values: dict[str, list[Any]] = {k: [] for k in self.stamps}
-        self._joint_index: tuple[list[str], list[int]] | None = None
-
-    def add(self, role: str, log_ns: int, msg: Any) -> None:
-        try:
-            value = getattr(self, role)(msg)
-        except (AttributeError, TypeError) as exc:  # a message type without the role's fields
-            what = f"[roles.{role}] of {self.topics.source}" if role != "reference" else f"{self.topics.source}"
-            raise ConfigError(
-                f"{self.source}: a {role} message ({getattr(msg, '__msgtype__', type(msg).__name__)}) cannot be "
-                f"read as {role} data ({exc}); check the topic, msgtype and field of {what}"
-            ) from None
-        header = getattr(msg, "header", None)
-        self.stamps[role].append(header_seconds(msg) if header is not None else log_ns * 1e-9)
-        self.values[role].append(value)
-
-    def gpr(self, msg: Any) -> np.ndarray:
-        name = self.topics.gpr.field
-        try:
-            # A copy: the deserialized array is a view that would keep the read buffer alive.
-            samples = np.array(getattr(msg, name))
-            if samples.ndim != 1 or samples.dtype.kind not in "iuf":
-                raise ConfigError(
-                    f"{self.source}: field {name!r} of a GPR message is not an array of numbers; "
-                    f"set field in [roles.gpr] of {self.topics.source} to the one holding the samples"
-                )
-            return samples
-        except AttributeError:
-            names = getattr(msg, "__dataclass_fields__", {})
-            fields = ", ".join(f for f in names if not f.startswith("__") and f != "header")
-            raise ConfigError(
-                f"{self.source}: a GPR message has no field {name!r} (it has {fields}); "
-                f"set field in [roles.gpr] of {self.topics.source}"
-            ) from None
-
-    @staticmethod
-    def imu(msg: Any) -> tuple[float, ...]:
-        q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-        return (q.x, q.y, q.z, q.w, w.x, w.y, w.z, a.x, a.y, a.z)
-
-    @staticmethod
-    def odom(msg: Any) -> tuple[float, ...]:
-        pose, twist = msg.pose.pose, msg.twist.twist
-        p, q = pose.position, pose.orientation
-        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w, twist.linear.x, twist.angular.z)
-
-    @staticmethod
-    def reference(msg: Any) -> tuple[float, ...]:
-        pose = msg.pose
-        pose = getattr(pose, "pose", pose)  # Odometry: PoseWithCovariance; PoseStamped: Pose
-        p, q = pose.position, pose.orientation
-        return (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-
-    def wheels(self, msg: Any) -> list[float]:
-        sensor = self.topics.wheels
-        assert sensor is not None
-        if sensor.units == "metres":
-            return [float(getattr(msg, sensor.field))]
-        names = list(msg.name)
-        if self._joint_index is None or self._joint_index[0] != names:
-            missing = [j for j in sensor.joints if j not in names]
-            if missing:
-                raise DataError(
-                    f"{self.source}: wheel joints {missing} not in a joint_states message (it has {names}); "
-                    "set left and right in [roles.wheels] of your topics file (topics=, --topics)"
-                )
-            self._joint_index = (names, [names.index(j) for j in sensor.joints])
-        position = msg.position
-        if len(position) != len(names):
-            raise DataError(
-                f"{self.source}: a joint_states message names {len(names)} joints but has {len(position)} positions"
-            )
-        return [float(position[i]) for i in self._joint_index[1]]
-
-    def rows(self, role: str, width: int) -> Rows:
-        return Rows.of(self.stamps[role], self.values[role], width)
+BATCH = 4096
+"""Messages of a topic decoded together (``decode.Extract.add_batch``)."""
 
 
 def _read_bag(reader: BagReader, topics: TopicMap, allow_partial: bool, progress: Progress | None) -> RawStreams:
@@ -211,18 +155,24 @@ def _read_bag(reader: BagReader, topics: TopicMap, allow_partial: bool, progress
     by_topic, missing = _roles_by_topic(reader, topics)
     declared = {t: available[t].count for t in by_topic}
     total = sum(declared.values())
-    extract = _Extract(topics, reader.name)
+    extract = Extract(topics, reader.name)
+    pending: dict[str, list[RawMessage]] = {t: [] for t in by_topic}
     read: dict[str, int] = dict.fromkeys(by_topic, 0)
     done = 0
-    for topic, log_ns, msg in reader.messages(list(by_topic)):
-        read[topic] += 1
-        for role in by_topic[topic]:
-            extract.add(role, log_ns, msg)
+    for message in reader.raw_messages(list(by_topic)):
+        read[message.topic] += 1
+        batch = pending[message.topic]
+        batch.append(message)
+        if len(batch) == BATCH:
+            extract.add_batch(by_topic[message.topic], batch, reader)
+            batch.clear()
         done += 1
         if done % 5000 == 0:
             interrupt.checkpoint()
             if progress is not None:
                 progress(done, total)
+    for topic, batch in pending.items():
+        extract.add_batch(by_topic[topic], batch, reader)
     if progress is not None:
         progress(done, total)
     lost = _check_counts(reader.name, declared, read, by_topic, allow_partial)
@@ -230,7 +180,7 @@ def _read_bag(reader: BagReader, topics: TopicMap, allow_partial: bool, progress
     wheels = topics.wheels
     return RawStreams(
         source=reader.name,
-        gpr_stamps=np.array(extract.stamps["gpr"], dtype=np.float64),
+        gpr_stamps=extract.gpr_stamps(),
         gpr_payloads=extract.values["gpr"],
         imu=extract.rows("imu", len(IMU_COLUMNS)) if "imu" in present else None,
         wheels=extract.rows("wheels", len(wheels.columns)) if "wheels" in present and wheels else None,

@@ -21,6 +21,8 @@ from typing import Any
 from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
 from ..bags.formats import SOURCE_PREFERENCE
+from ..bags.indexed import IndexUnusable
+from ..bags.reader import READERS
 from ..catalogue import Catalogue
 from ..errors import DataError, MarsLGPRError, ParameterError, UnreachableError, UsageError
 from ..h5.schema import SequenceFile
@@ -28,6 +30,7 @@ from ..h5.validate import check_sidecar
 from ..h5.writer import DESTINATION_LOCK
 from ..topics import TopicMap, default_topics_path, load_topics
 from .cmu import CmuGprSource
+from .identity import rereader
 from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance
 from .params import ConvertParams
 from .raw import LogSource
@@ -44,18 +47,20 @@ LOCK_NAME = DESTINATION_LOCK
 
 def stale_reasons(job: ConvertJob) -> list[str]:
     """Why ``job.output`` must be converted (again); empty when it is up to date: it exists, is
-    valid, and was made from the same sources (a source only touched, with the same sha256, is
-    the same), parameters, topics, format and catalogue entry."""
+    valid, and was made from the same sources (a source only touched, with the same identity,
+    is the same: see ``Source.change``), parameters, topics, format and catalogue entry."""
     if not job.output.is_file():
         return ["no output yet"]
     try:
         with SequenceFile(job.output) as f:  # an older version reads in today's terms; a newer is refused
             recorded = f.provenance
-        changed = recorded.differences(provenance(job), hash_touched=job.checksums)
+        changed = recorded.differences(provenance(job), reread=rereader(job.source, job.topics))
     except DataError as exc:
         return [f"the output cannot be read ({exc})"]
     except OSError as exc:
         return [f"a source cannot be read ({exc.strerror or exc})"]
+    except IndexUnusable:
+        return ["the bag's index can no longer be read"]
     if changed:
         return [f"{', '.join(changed)} changed since it was converted"]
     # The file was fully verified before its .sha256 was written: the same bytes are still valid.
@@ -104,8 +109,9 @@ def plan_jobs(
     params: ConvertParams,
     sequences: Sequence[str] | None = None,
     fmt: str | None = None,
-    checksums: bool = True,
+    checksums: bool = False,
     allow_partial: bool = False,
+    reader: str = "auto",
 ) -> list[ConvertJob]:
     """One job per sequence of ``src``; ``topics`` None takes the shipped description of each
     sequence's log format."""
@@ -125,7 +131,7 @@ def plan_jobs(
         catalogue = catalogues.setdefault(rig.name, Catalogue.around(src, rig.name))
         dataset, split = catalogue.describe(seq.name)
         output = dest / f"{seq.name}.h5"
-        jobs.append(ConvertJob(seq.name, source, output, params, rig, dataset, split, checksums, allow_partial))
+        jobs.append(ConvertJob(seq.name, source, output, params, rig, dataset, split, checksums, allow_partial, reader))
     return jobs
 
 
@@ -218,8 +224,9 @@ def convert(
     on_result: OnResult | None = None,
     on_plan: OnPlan | None = None,
     scheduler_timeout_s: float = 10.0,
-    checksums: bool = True,
+    checksums: bool = False,
     allow_partial: bool = False,
+    reader: str = "auto",
 ) -> list[ConvertResult]:
     """Convert every sequence of ``src`` into ``dest/<sequence>.h5``; return one result each.
 
@@ -230,8 +237,13 @@ def convert(
     One run at a time writes into ``dest`` (a lock; another run gets ``BusyError``), and the
     unfinished files of a run that was killed are removed first. Ctrl-C (``KeyboardInterrupt``)
     stops the workers and removes what they had half-written before it propagates.
+
+    ``checksums`` hashes every source byte (see ``ConvertJob.checksums``); ``reader`` picks how
+    a bag is read (``auto``: through its index where it can be; ``library``: rosbags' reader).
     """
     src, dest = Path(src), Path(dest)
+    if reader not in READERS:
+        raise ParameterError("reader", f"must be one of {', '.join(READERS)}, not {reader!r}")
     if topics is not None:
         topic_map: TopicMap | None = topics if isinstance(topics, TopicMap) else load_topics(topics)
     else:
@@ -248,6 +260,7 @@ def convert(
         fmt=fmt,
         checksums=checksums,
         allow_partial=allow_partial,
+        reader=reader,
     )
     _check_destination(dest)
     with directory_lock(dest, LOCK_NAME, "convert"), _orphans_removed(dest, local=scheduler is None):

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bags.reader import LIBRARY
+from ..catalogue.verified import downloaded_sha256
 from ..checksums import sha256
 from ..errors import DataError
 from ..h5.schema import STREAMS
@@ -18,21 +20,24 @@ from ..sensors import GPRSensor
 from ..words import plural
 from .align import align, reference_heading
 from .gpr import EMPTY, WRONG_LENGTH, GPRResult, clean_gpr, measured_sensor
-from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance
+from .jobs import ConvertJob, ConvertResult, ConvertStatus, provenance, read_in_part
 from .poses import tidy_poses
 from .raw import Progress, RawStreams
 from .streams import imu_arrays, odom_arrays, wheel_arrays
 
 
 class _SourceHasher:
-    """The sha256 of every source, computed in a thread while the bag is read.
+    """The sha256 of the sources, computed in a thread while the log is read.
 
-    Leaving the block early (an error, Ctrl-C) stops the hashing within one block instead of
-    waiting for the rest of a bag that may be gigabytes of images.
+    Every file with ``checksums``; without, only the files read whole anyway (a pose file, a
+    rosbag2 ``metadata.yaml``, CSV files), while a bag's storage file gets the sha256
+    ``download`` verified for it, if any, at no cost (``identify_sources``). Leaving the block
+    early (an error, Ctrl-C) stops the hashing within one block instead of waiting for the rest
+    of a bag that may be gigabytes of images.
     """
 
-    def __init__(self, files: list[Path], enabled: bool) -> None:
-        self._files, self._enabled = files, enabled
+    def __init__(self, files: list[Path], checksums: bool) -> None:
+        self._files, self._checksums = files, checksums
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(max_workers=1)
 
@@ -41,7 +46,12 @@ class _SourceHasher:
         return self
 
     def _hash_all(self) -> list[str | None]:
-        return [sha256(p, self._stop) if self._enabled else None for p in self._files]
+        return [self._identify(p) for p in self._files]
+
+    def _identify(self, path: Path) -> str | None:
+        if self._checksums or not read_in_part(path):
+            return sha256(path, self._stop)
+        return downloaded_sha256(path)
 
     def result(self) -> list[str | None]:
         return self._future.result()
@@ -62,7 +72,8 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     before = provenance(job)  # sizes and times as they were when reading began
     with _SourceHasher(job.source.files(), job.checksums) as hasher:
         # Hashing overlaps with reading; without checksums only size and time are recorded.
-        raw = job.source.read(job.topics, job.allow_partial, progress)
+        reader = LIBRARY if job.checksums else job.reader  # the library's path checks chunk CRCs
+        raw = job.source.read(job.topics, job.allow_partial, progress, reader)
         sensor, measured = _sensor(job, raw)
         gpr = _clean_gpr(raw, sensor, job.params.stack_gap_factor)
         arrays, counts = _sensor_arrays(job, raw, gpr)
@@ -74,6 +85,8 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
     made = replace(
         before,
         sources=sources,
+        reader=raw.reader,
+        read_digest=raw.read_digest,
         gpr={**sensor.to_dict(), "measured": measured},
         streams=streams,
         heading_source=heading,
@@ -88,6 +101,7 @@ def convert_sequence(job: ConvertJob, progress: Progress | None = None) -> Conve
         counts=counts,
         warnings=warnings,
         seconds=time.perf_counter() - start,
+        reader=raw.reader,
     )
 
 

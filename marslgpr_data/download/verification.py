@@ -15,7 +15,8 @@ from enum import StrEnum
 from pathlib import Path
 
 from ..atomic import write_atomically
-from ..catalogue.manifest import STATE_DIR
+from ..catalogue.verified import EXACT as SHA256
+from ..catalogue.verified import SIZE_AND_CRC, record_path
 from ..checksums import sha256
 from ..errors import DataError, ParameterError
 from .archives import check_zip
@@ -37,17 +38,12 @@ class DiskState(StrEnum):
     """Of the listed size, not hashed (a dry run)."""
 
 
-SHA256 = "sha256"
-SIZE_AND_CRC = "size+crc"
-"""How a recorded file was checked: against a listed sha256, or by size and its zip members' CRCs only."""
-
-
 class VerifiedRecord:
     """Files verified before, with the sha256 of what was received and how it was checked:
     (size, mtime) still equal means no need to check them again."""
 
     def __init__(self, dest: Path) -> None:
-        self.path = dest / STATE_DIR / "verified.json"
+        self.path = record_path(dest)
         self._lock = threading.Lock()
         try:
             data = json.loads(self.path.read_text())

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,14 +38,20 @@ ROOT_ATTRIBUTES: dict[str, str] = {
     "created": "when it was converted, ISO 8601 UTC",
     "source_format": "the raw format read: ros1, ros2-mcap, ros2-sqlite, mcap, cmu-gpr, cmu-gpr-zip",
     "source_root": "absolute directory the source paths are relative to, on the converting machine",
-    "sources": "JSON list: each source file's path (relative to source_root), size, mtime_ns, sha256 or null",
+    "sources": "JSON list: each source file's path (relative to source_root), size, mtime_ns, sha256 or null, "
+    "and partial (true: a bag file read only in part, identified by read_digest)",
     "parameters": "JSON: every conversion parameter, the platform's geometry and sensor constants included",
     "topics": "JSON: the rig's description as given: the topic of each role, its sensors, the reference pose file",
     "gpr": "JSON: the GPR description the conversion used, with what it measured from the data (listed in measured)",
     "streams": "JSON list: the stream groups it holds (gpr, reference; imu, wheels, odom when the log had them)",
     "heading_source": "what aligned/yaw comes from: reference (its orientation), imu (IMU yaw in the reference "
     "frame) or track (the direction of travel)",
-    "checksums": "whether each source's sha256 was recorded",
+    "checksums": "whether every source was hashed whole (--checksums); without it only the files read whole "
+    "are, and a bag file has the sha256 its download verified, if any",
+    "reader": "how the bag was read: index (only the wanted records, through its own index), library (rosbags' "
+    "reader, with why when the index could not be used), or csv",
+    "read_digest": "sha256 of every message the conversion read of the bag (topic, log time, bytes, in order); "
+    "empty for CSV logs",
     "counts": "JSON: messages, traces and samples seen, kept and dropped",
     "warnings": "JSON list: what the conversion noticed (messages lost, stamps out of order, masked traces)",
     "history": "JSON list: what was done to the file since (upgrades to a newer format version), one line each",
@@ -64,43 +70,58 @@ GROUP_DESCRIPTIONS: dict[str, str] = {
 }
 
 
+TOUCHED = "its modification time changed and no sha256 was recorded to compare"
+Reread = Callable[[], str]
+"""The read digest of a conversion's bag as it is now (``convert.identity``): read again through
+its index, only the wanted records."""
+
+
 @dataclass(frozen=True)
 class Source:
-    """One file a conversion read: its path (relative to the source root), size, time, sha256."""
+    """One file a conversion read: its path (relative to the source root), size, time, sha256,
+    and whether it was read only in part (a bag file: what was read is ``Provenance.read_digest``)."""
 
     path: str
     size: int
     mtime_ns: int
     sha256: str | None = None
+    partial: bool = False
 
     @classmethod
-    def of(cls, path: Path, root: Path, digest: str | None = None) -> Source:
+    def of(cls, path: Path, root: Path, digest: str | None = None, partial: bool = False) -> Source:
         stat = path.stat()
-        return cls(os.path.relpath(path.resolve(), root), stat.st_size, stat.st_mtime_ns, digest)
+        return cls(os.path.relpath(path.resolve(), root), stat.st_size, stat.st_mtime_ns, digest, partial)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"path": self.path, "size": self.size, "mtime_ns": self.mtime_ns, "sha256": self.sha256}
+        out = {"path": self.path, "size": self.size, "mtime_ns": self.mtime_ns, "sha256": self.sha256}
+        return {**out, "partial": True} if self.partial else out
 
     def location(self, root: str) -> Path:
         """Where it was; files written before ``source_root`` existed hold absolute paths."""
         return Path(root) / self.path
 
-    def change(self, root: str, deep: bool) -> str | None:
+    def change(self, root: str, deep: bool, reread_same: Callable[[], bool] | None = None) -> str | None:
         """How the file at its location differs from the record, or None if it does not.
 
         A different size is a change. A different modification time alone is not, when the
-        content hashes to the recorded sha256 (``touch``, a copy that kept the bytes): such a
-        file is hashed whenever a sha256 was recorded, so ``validate`` and a re-run of
-        ``convert`` agree. Without a recorded sha256 a changed time cannot be told apart from
-        an edit and is reported. ``deep`` also hashes files whose size and time did not change.
+        file's identity is unchanged (``touch``, a copy that kept the bytes): a bag file read in
+        part still holds what was read (``reread_same``: the wanted records read again through
+        the index, to the recorded ``read_digest``), any other file hashes to its recorded
+        sha256. So ``validate`` and a re-run of ``convert`` agree. Without either a changed time
+        cannot be told from an edit and is reported (``TOUCHED``). ``deep`` also hashes the
+        files whose size and time did not change, where a sha256 was recorded.
         """
         path = self.location(root)
         stat = path.stat()
         if stat.st_size != self.size:
             return f"its size changed ({self.size} -> {stat.st_size} bytes)"
         touched = stat.st_mtime_ns != self.mtime_ns
+        if touched and self.partial and reread_same is not None:
+            if not reread_same():
+                return "the records the conversion read changed (read_digest)"
+            touched = False
         if self.sha256 is None:
-            return "its modification time changed and no sha256 was recorded to compare" if touched else None
+            return TOUCHED if touched else None
         if (touched or deep) and sha256(path) != self.sha256:
             return "its content changed (sha256)"
         return None
@@ -121,6 +142,8 @@ class Provenance:
     parameters: dict[str, Any]
     topics: dict[str, Any]
     checksums: bool
+    reader: str = ""
+    read_digest: str | None = None
     gpr: dict[str, Any] = field(default_factory=dict)
     streams: tuple[str, ...] = ()
     heading_source: str = "reference"
@@ -180,6 +203,8 @@ class Provenance:
             "parameters": self.parameters,
             "topics": self.topics,
             "checksums": self.checksums,
+            "reader": self.reader,
+            "read_digest": self.read_digest or "",
             "gpr": self.gpr,
             "streams": list(self.streams),
             "heading_source": self.heading_source,
@@ -202,7 +227,8 @@ class Provenance:
         raw_sources = get("sources", list)
         try:
             sources = tuple(
-                Source(str(s["path"]), int(s["size"]), int(s["mtime_ns"]), s.get("sha256")) for s in raw_sources
+                Source(str(s["path"]), int(s["size"]), int(s["mtime_ns"]), s.get("sha256"), bool(s.get("partial")))
+                for s in raw_sources
             )
         except (KeyError, TypeError, ValueError, AttributeError):
             raise DataError(f"{where}: attribute sources is corrupt; convert the sequence again") from None
@@ -220,6 +246,8 @@ class Provenance:
             parameters=get("parameters", dict),
             topics=get("topics", dict),
             checksums=bool(get("checksums", (bool, int), False)),
+            reader=get("reader", str, ""),  # absent: written before there were two read paths
+            read_digest=get("read_digest", str, "") or None,
             gpr=get("gpr", dict),
             streams=tuple(str(s) for s in get("streams", list)),
             heading_source=get("heading_source", str),
@@ -228,33 +256,51 @@ class Provenance:
             history=tuple(str(h) for h in get("history", list, [])),
         )
 
-    def source_changes(self, deep: bool = False) -> list[tuple[Path, str]]:
+    def _reread_same(self, reread: Reread | None) -> Callable[[], bool] | None:
+        """Whether the bag still holds the records read (asked once, however many files)."""
+        if reread is None or self.read_digest is None:
+            return None
+        answer: list[bool] = []
+
+        def same() -> bool:
+            if not answer:
+                answer.append(reread() == self.read_digest)
+            return answer[0]
+
+        return same
+
+    def source_changes(self, deep: bool = False, reread: Reread | None = None) -> list[tuple[Path, str]]:
         """(location, how) of each source that changed since conversion, or cannot be read; moved
-        or deleted ones are skipped (nothing to compare with)."""
+        or deleted ones are skipped (nothing to compare with). ``reread``: see ``Source.change``."""
         changes = []
+        same = self._reread_same(reread)
         for source in self.sources:
             path = source.location(self.source_root)
             if not path.exists():
                 continue
             try:
-                how = source.change(self.source_root, deep)
+                how = source.change(self.source_root, deep, same)
             except OSError as exc:
                 how = f"it cannot be read ({exc.strerror or exc})"
+            except DataError as exc:
+                how = f"it cannot be read again ({exc})"
             if how is not None:
                 changes.append((path, how))
         return changes
 
-    def differences(self, other: Provenance, hash_touched: bool = False) -> list[str]:
+    def differences(self, other: Provenance, reread: Reread | None = None) -> list[str]:
         """What makes ``other`` (a conversion about to run) a different conversion from this one:
-        empty if converting again would give the same file. ``hash_touched``: a source whose only
-        change is its modification time is compared by sha256 (when one was recorded)."""
+        empty if converting again would give the same file. A source whose only change is its
+        modification time is compared by its identity (see ``Source.change``).
+
+        A file made with ``checksums`` is not made again for a run without: it holds more."""
         found = [
             name
             for name, mine, theirs in (
                 ("parameters", _json(self.parameters), _json(other.parameters)),
                 ("topics", _json(self.topics), _json(other.topics)),
                 ("source format", str(self.source_format), str(other.source_format)),
-                ("checksums", self.checksums, other.checksums),
+                ("checksums", self.checksums or not other.checksums, True),
                 ("dataset", self.dataset, other.dataset),
                 ("split", self.split, other.split),
             )
@@ -265,13 +311,14 @@ class Provenance:
         if mine_sources != theirs_sources:
             found.append("source files")
             return found
+        same = self._reread_same(reread)
         for recorded, now in zip(self.sources, other.sources, strict=True):
-            if recorded.size != now.size:
-                found.append(f"source {now.path}")
-            elif recorded.mtime_ns != now.mtime_ns:
-                same = hash_touched and recorded.sha256 is not None
-                same = same and sha256(recorded.location(self.source_root)) == recorded.sha256
-                if not same:
+            if recorded.size != now.size or recorded.mtime_ns != now.mtime_ns:
+                try:
+                    changed = recorded.change(self.source_root, False, same) is not None
+                except (OSError, DataError):
+                    changed = True
+                if changed:
                     found.append(f"source {now.path}")
         return found
 

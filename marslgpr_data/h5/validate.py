@@ -10,7 +10,7 @@ import numpy as np
 from ..atomic import write_atomically
 from ..checksums import sha256
 from ..errors import DataError
-from .attributes import Provenance
+from .attributes import Provenance, Reread
 from .schema import OPTIONAL_GROUPS, SCHEMA, SequenceFile, missing_datasets, shape_of
 
 STRICT_STAMPS = ("imu/stamps", "wheels/stamps", "odom/stamps", "reference/stamps")
@@ -43,11 +43,19 @@ def check_sidecar(path: Path, on_bytes: Callable[[int], None] | None = None) -> 
     return []
 
 
-def _check_sources(path: Path, provenance: Provenance, deep: bool) -> list[str]:
+RereadOf = Callable[[Provenance, Path], Reread | None]
+"""How to read a file's bag again for its ``read_digest`` (``convert.identity.recorded_rereader``)."""
+
+
+def _check_sources(path: Path, provenance: Provenance, deep: bool, reread_of: RereadOf | None) -> list[str]:
     """Each source against its record (see ``attributes.Source.change``); moved ones are skipped."""
+    try:
+        reread = reread_of(provenance, path) if reread_of is not None else None
+    except DataError as exc:
+        return [str(exc)]
     return [
         f"{path}: source {src}: {how} since conversion; check it, or convert the sequence again"
-        for src, how in provenance.source_changes(deep)
+        for src, how in provenance.source_changes(deep, reread)
     ]
 
 
@@ -94,6 +102,7 @@ def validate_file(
     with_sidecar: bool = True,
     deep: bool = False,
     on_bytes: Callable[[int], None] | None = None,
+    reread_of: RereadOf | None = None,
 ) -> list[str]:
     """Problems found in one sequence file (an empty list means it is valid); never raises for a damaged file.
 
@@ -101,7 +110,8 @@ def validate_file(
     checks dtypes, shapes and row counts against the schema, that stamps are finite and
     increasing, the file against its ``.sha256`` (``on_bytes`` is told the bytes hashed), and
     (``check_sources``) that the sources still match their record (see ``Source.change``;
-    ``deep`` hashes every source that has a recorded sha256). A file HDF5 cannot read (a header
+    ``deep`` hashes every source that has a recorded sha256; ``reread_of`` reads a touched bag's
+    wanted records again to compare them with the file's ``read_digest``). A file HDF5 cannot read (a header
     failing its checksum, a chunk failing fletcher32) is one problem, not an exception.
     """
     path = Path(path)
@@ -113,5 +123,5 @@ def validate_file(
     except DataError as exc:
         return [*problems, str(exc)]
     if check_sources:
-        problems += _check_sources(path, made, deep)
+        problems += _check_sources(path, made, deep, reread_of)
     return problems

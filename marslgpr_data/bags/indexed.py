@@ -1,0 +1,138 @@
+"""What the index-driven readers share: positioned reads, the reads merged, the typestore of
+the bag's own definitions, and the one way they give up.
+
+A ROS1 bag or an MCAP file says in its index where every message record lies. The readers of
+``ros1_index`` and ``mcap_index`` read only the records of the wanted connections (and, for a
+compressed chunk, the chunk once, whole), with unbuffered ``pread`` so that the bytes read are
+the bytes asked for. Anything they do not recognise, and any record that is not what the index
+says it is, raises ``IndexUnusable`` before a wrong message is given: the caller then reads the
+bag through the library instead (``reader.BagReader``).
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TypeVar
+
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+MERGE_GAP = 4096
+"""Two wanted byte ranges closer than this are read as one (a seek costs more than 4 KiB)."""
+
+
+class IndexUnusable(Exception):
+    """The bag's index cannot be used to read it (absent, of an unknown kind, or not matching
+    the records): read the bag with the library instead. The message says why."""
+
+
+@dataclass(frozen=True)
+class IndexedConnection:
+    """A topic's connection (ROS1) or channel (MCAP) as its bag's index describes it."""
+
+    id: int
+    topic: str
+    msgtype: str
+    definition_format: str
+    """``msg`` (ROS1 and ros2msg text) or ``idl``."""
+    definition: str
+    count: int
+    cdr: bool
+
+
+class RandomFile:
+    """A file read only by ``pread``, with the kernel's read-ahead off: what is read is what
+    was asked for. Counts the bytes it read."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.fd = os.open(path, os.O_RDONLY)
+        self.size = os.fstat(self.fd).st_size
+        self.bytes_read = 0
+        if hasattr(os, "posix_fadvise"):
+            os.posix_fadvise(self.fd, 0, 0, os.POSIX_FADV_RANDOM)
+
+    def read(self, offset: int, size: int) -> bytes:
+        """Exactly ``size`` bytes at ``offset``; ``IndexUnusable`` if the file ends before."""
+        if offset < 0 or size < 0 or offset + size > self.size:
+            raise IndexUnusable(f"the index points past the end of the file ({offset} + {size} > {self.size} bytes)")
+        data = os.pread(self.fd, size, offset)
+        while len(data) < size:  # a short read is legal for pread; EOF was excluded above
+            more = os.pread(self.fd, size - len(data), offset + len(data))
+            if not more:
+                raise IndexUnusable(f"the file ended while reading {size} bytes at {offset}")
+            data += more
+        self.bytes_read += size
+        return data
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def merged(ranges: Iterable[tuple[int, int]], gap: int = MERGE_GAP) -> Iterator[tuple[int, int, list[int]]]:
+    """``(start, stop)`` ranges, sorted, merged where they are less than ``gap`` apart: yields
+    ``(start, stop, indexes)`` of each read and which input ranges it covers."""
+    order = sorted(range(len(ranges := list(ranges))), key=lambda i: ranges[i])
+    current: list[int] = []
+    start = stop = 0
+    for i in order:
+        lo, hi = ranges[i]
+        if current and lo - stop < gap:
+            stop = max(stop, hi)
+            current.append(i)
+            continue
+        if current:
+            yield start, stop, current
+        start, stop, current = lo, hi, [i]
+    if current:
+        yield start, stop, current
+
+
+Chunk = TypeVar("Chunk")
+Message = tuple[int, int, int, int, bytes]
+"""(log time ns, chunk position, offset in the chunk, connection id, serialized message)."""
+
+
+def in_time_order(
+    chunks: list[tuple[int, Chunk]], read: Callable[[Chunk], list[Message]]
+) -> Iterator[tuple[int, int, bytes]]:
+    """``(connection id, log time, data)`` of the messages of ``chunks`` (each with the earliest
+    log time it holds), in log-time order, ties by chunk position and offset (rosbags' order).
+
+    Chunks are read in order of their start and a message is given once no chunk still to be
+    read can hold an earlier one, so only the chunks that overlap in time are held at once.
+    """
+    pending: list[Message] = []
+    for start_ns, chunk in sorted(chunks, key=lambda c: c[0]):
+        while pending and pending[0][0] < start_ns:
+            t, _, _, cid, data = heapq.heappop(pending)
+            yield cid, t, data
+        for message in read(chunk):
+            heapq.heappush(pending, message)
+    while pending:
+        t, _, _, cid, data = heapq.heappop(pending)
+        yield cid, t, data
+
+
+def typestore_of(connections: Iterable[IndexedConnection]) -> Typestore:
+    """A typestore of the definitions the bag embeds for ``connections`` (as rosbags' AnyReader builds it)."""
+    types: dict = {}
+    separator = "=" * 80 + "\n"
+    for connection in connections:
+        try:
+            if connection.definition_format == "msg":
+                types.update(get_types_from_msg(connection.definition, connection.msgtype))
+            elif connection.definition.startswith(f"{separator}IDL: "):
+                for part in connection.definition.split(separator)[1:]:
+                    types.update(get_types_from_idl(part.split("\n", 1)[1]))
+            else:
+                types.update(get_types_from_idl(connection.definition))
+        except Exception as exc:  # a damaged definition fails in the parser, in any way
+            raise IndexUnusable(f"the definition of {connection.msgtype} cannot be parsed ({exc})") from None
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    return store

@@ -1,0 +1,214 @@
+"""Read the wanted messages of an MCAP file (standalone, or a rosbag2 bag's storage) through its
+summary's chunk indexes and the message indexes after each chunk.
+
+The summary lists every chunk with its position, compression and the offset of each channel's
+message index; a message index gives each message's log time and offset in the chunk's
+(uncompressed) records. So a chunk with no wanted message is never touched, and of an
+uncompressed one only its message indexes and the wanted message records are read. A
+compressed chunk (zstd, lz4) is read once, whole, decompressed and checked against its CRC.
+
+The records are parsed with the ``mcap`` package's record classes; every message record read
+is checked against its index entry (op code, channel, log time), the summary against its CRC,
+and the indexes against the summary's statistics. A mismatch is ``IndexUnusable``.
+
+What this reader does not prove: it never reads the rest of an uncompressed chunk, so it cannot
+check that chunk's CRC (which covers the whole chunk). ``--checksums`` reads every byte through
+the library's reader, which does.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
+
+import lz4.frame
+import zstandard
+from mcap.exceptions import McapError
+from mcap.records import Channel, ChunkIndex, Footer, Schema, Statistics
+from mcap.stream_reader import MAGIC_SIZE, StreamReader
+
+from .indexed import IndexedConnection, IndexUnusable, RandomFile, in_time_order, merged
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_RECORD = struct.Struct("<BQQQI")
+"""Footer record: opcode, length, summary start, summary offset start, summary CRC."""
+_FOOTER = _FOOTER_RECORD.size
+OP_MESSAGE = 0x05
+OP_MESSAGE_INDEX = 0x07
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""Message record: opcode, length, channel id, sequence, log time, publish time."""
+_INDEX_HEAD = struct.Struct("<BQHI")
+DECOMPRESSORS: dict[str, Callable[[bytes, int], bytes]] = {
+    "": lambda data, _: data,
+    "zstd": lambda data, size: zstandard.ZstdDecompressor().decompress(data, max_output_size=size),
+    "lz4": lambda data, _: lz4.frame.decompress(data),
+}
+
+
+def _records_start(chunk: ChunkIndex) -> int:
+    """Where a chunk's records begin: after opcode, length, start and end times, uncompressed
+    size, CRC, the compression string and the records' length."""
+    return chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode()) + 8
+
+
+class McapIndexReader:
+    """The channels of one MCAP file, and its wanted messages read through its indexes."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.file = RandomFile(self.path)
+        try:
+            self._open()
+        except (McapError, struct.error, ValueError, KeyError, EOFError) as exc:
+            self.file.close()
+            raise IndexUnusable(f"the summary cannot be read ({exc})") from None
+        except BaseException:
+            self.file.close()
+            raise
+
+    def _open(self) -> None:
+        file = self.file
+        if file.size < 2 * MAGIC_SIZE + _FOOTER or file.read(0, MAGIC_SIZE) != MAGIC:
+            raise IndexUnusable("not an MCAP file, or cut short")
+        tail = file.read(file.size - MAGIC_SIZE - _FOOTER, _FOOTER + MAGIC_SIZE)
+        op, length, summary_start, _, summary_crc = _FOOTER_RECORD.unpack_from(tail)
+        if tail[-MAGIC_SIZE:] != MAGIC or op != 0x02 or length != _FOOTER - 9:
+            raise IndexUnusable("the file has no footer (was the recording interrupted?)")
+        if not 0 < summary_start <= file.size - MAGIC_SIZE - _FOOTER:
+            raise IndexUnusable("the file has no summary")
+        # The summary section and the footer; its CRC covers both, up to the CRC field.
+        summary = file.read(summary_start, file.size - MAGIC_SIZE - summary_start)
+        if summary_crc and zlib.crc32(summary[:-4]) != summary_crc:
+            raise IndexUnusable("the summary fails its CRC")
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        chunks: list[ChunkIndex] = []
+        statistics: Statistics | None = None
+        for record in StreamReader(io.BytesIO(summary), skip_magic=True).records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, ChunkIndex):
+                chunks.append(record)
+            elif isinstance(record, Statistics):
+                statistics = record
+            elif isinstance(record, Footer):
+                break
+        if not chunks or statistics is None:
+            raise IndexUnusable("the summary lists no chunks or no statistics")
+        if any(c.message_index_length == 0 for c in chunks):
+            raise IndexUnusable("a chunk has no message index")
+        self.connections = []
+        for channel in channels.values():
+            schema = schemas.get(channel.schema_id)
+            if schema is None or schema.encoding not in ("ros2msg", "ros2idl", "ros1msg"):
+                continue  # not a ROS message: never wanted
+            self.connections.append(
+                IndexedConnection(
+                    channel.id,
+                    channel.topic,
+                    schema.name,
+                    "idl" if schema.encoding == "ros2idl" else "msg",
+                    schema.data.decode(errors="replace"),
+                    statistics.channel_message_counts.get(channel.id, 0),
+                    channel.message_encoding == "cdr",
+                )
+            )
+        self._chunks = chunks
+
+    def close(self) -> None:
+        self.file.close()
+
+    @property
+    def bytes_read(self) -> int:
+        return self.file.bytes_read
+
+    def messages(self, wanted: Collection[int]) -> Iterator[tuple[int, int, bytes]]:
+        """``(channel id, log time ns, serialized message)`` of the wanted channels, in log-time
+        order (ties by chunk position and offset, as rosbags orders them)."""
+        wanted = set(wanted)
+        chunks = [(c.message_start_time, c) for c in self._chunks if wanted & c.message_index_offsets.keys()]
+        counted = dict.fromkeys(wanted, 0)
+
+        def read(chunk: ChunkIndex) -> list[tuple[int, int, int, int, bytes]]:
+            out = self._chunk_messages(chunk, wanted)
+            for message in out:
+                counted[message[3]] += 1
+            return out
+
+        yield from in_time_order(chunks, read)
+        declared = {c.id: c.count for c in self.connections if c.id in wanted}
+        if counted != declared:
+            raise IndexUnusable("the message indexes do not hold as many messages as the statistics declare")
+
+    def _chunk_messages(self, chunk: ChunkIndex, wanted: set[int]) -> list[tuple[int, int, int, int, bytes]]:
+        if chunk.compression not in DECOMPRESSORS:
+            raise IndexUnusable(
+                f"a chunk is compressed with {chunk.compression!r}, which the fast reader does not know"
+            )
+        index_start = chunk.chunk_start_offset + chunk.chunk_length
+        compressed = chunk.compression != ""
+        if compressed:  # the chunk and its message indexes, which follow it, in one read
+            block = self.file.read(chunk.chunk_start_offset, chunk.chunk_length + chunk.message_index_length)
+            indexes = memoryview(block)[chunk.chunk_length :]
+        else:
+            indexes = memoryview(self.file.read(index_start, chunk.message_index_length))
+        entries = _index_entries(indexes, index_start, chunk)
+        offsets = sorted({offset for _, _, offset in entries} | {chunk.uncompressed_size})
+        extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
+        mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
+        start = _records_start(chunk)
+        buffers: dict[int, tuple[bytes | memoryview, int]] = {}
+        if compressed:
+            at = start - chunk.chunk_start_offset
+            records = DECOMPRESSORS[chunk.compression](
+                bytes(block[at : at + chunk.compressed_size]), chunk.uncompressed_size
+            )
+            crc_at = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 - chunk.chunk_start_offset
+            (crc,) = struct.unpack_from("<I", block, crc_at)
+            if len(records) != chunk.uncompressed_size or (crc and zlib.crc32(records) != crc):
+                raise IndexUnusable("a compressed chunk fails its size or CRC check")
+            self._last_chunk = records  # see ros1_index: freeing it first costs page faults
+            buffers = {o: (records, 0) for _, _, o in mine}
+        else:
+            ranges = [(start + o, start + extent[o]) for _, _, o in mine]
+            for lo, hi, covered in merged(ranges):
+                data = self.file.read(lo, hi - lo)
+                for i in covered:
+                    buffers[mine[i][2]] = (data, lo - start)
+        out = []
+        for t, cid, offset in mine:
+            buffer, base = buffers[offset]
+            out.append((t, chunk.chunk_start_offset, offset, cid, _message(buffer, offset - base, cid, t)))
+        return out
+
+
+def _index_entries(block: memoryview, at: int, chunk: ChunkIndex) -> list[tuple[int, int, int]]:
+    """``(channel, log time, offset)`` of every message of the chunk, from its message indexes."""
+    entries: list[tuple[int, int, int]] = []
+    for cid, offset in chunk.message_index_offsets.items():
+        pos = offset - at
+        if pos < 0 or pos + _INDEX_HEAD.size > len(block):
+            raise IndexUnusable("a message index lies outside its chunk's index block")
+        op, length, channel, size = _INDEX_HEAD.unpack_from(block, pos)
+        end = pos + _INDEX_HEAD.size + size
+        if op != OP_MESSAGE_INDEX or channel != cid or size % 16 or length != 2 + 4 + size or end > len(block):
+            raise IndexUnusable("a message index is damaged")
+        pairs = struct.unpack_from(f"<{size // 8}Q", block, pos + _INDEX_HEAD.size)
+        entries.extend((cid, pairs[i], pairs[i + 1]) for i in range(0, len(pairs), 2))
+    return entries
+
+
+def _message(buffer: bytes | memoryview, at: int, cid: int, time_ns: int) -> bytes:
+    """The data of the message record at ``at``, checked against its index entry."""
+    if at < 0 or at + _MESSAGE_HEAD.size > len(buffer):
+        raise IndexUnusable("a message record lies outside its chunk")
+    op, length, channel, _, log_time, _ = _MESSAGE_HEAD.unpack_from(buffer, at)
+    end = at + 9 + length
+    if op != OP_MESSAGE or channel != cid or log_time != time_ns or length < 22 or end > len(buffer):
+        raise IndexUnusable("a message record is not the one the index names")
+    return bytes(buffer[at + _MESSAGE_HEAD.size : end])

@@ -1,0 +1,263 @@
+"""Read the wanted messages of a ROS1 bag (format 2.0) through its own index.
+
+The bag ends in an index section: a connection record per topic and a chunk-info record per
+chunk, which says how many messages of each connection the chunk holds. After every chunk come
+its index-data records: for each connection, each message's time and offset in the chunk's
+(uncompressed) data. So a chunk with no wanted message is never touched, and of one that has
+some only the chunk's header, its index records and the wanted message records are read. A
+compressed chunk (lz4, bz2) is read once, whole, and decompressed.
+
+Every record read is checked against the index (its op code, connection and time) and the
+index against the chunk infos (the counts); a mismatch is ``IndexUnusable``, never a wrong message.
+"""
+
+from __future__ import annotations
+
+import bz2
+import struct
+from collections.abc import Callable, Collection, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from lz4.frame import decompress as lz4_decompress
+from rosbags.rosbag1.reader import normalize as normalize_topic
+from rosbags.typesys.msg import normalize_msgtype
+
+from .indexed import IndexedConnection, IndexUnusable, RandomFile, in_time_order, merged
+
+MAGIC = b"#ROSBAG V2.0\n"
+OP_MESSAGE, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
+_HEAD = 256
+"""Bytes read at a chunk's start to get its header (the fields op, compression and size)."""
+DECOMPRESSORS: dict[str, Callable[[bytes], bytes]] = {
+    "none": lambda data: data,
+    "lz4": lz4_decompress,
+    "bz2": bz2.decompress,
+}
+_U32 = struct.Struct("<I")
+_INDEX_ENTRY = struct.Struct("<III")
+
+
+def _fields(header: bytes | memoryview) -> dict[str, bytes]:
+    """The ``name=value`` fields of a record header."""
+    fields: dict[str, bytes] = {}
+    at, end = 0, len(header)
+    while at < end:
+        if at + 4 > end:
+            raise IndexUnusable("a record header is cut short")
+        (size,) = _U32.unpack_from(header, at)
+        field = bytes(header[at + 4 : at + 4 + size])
+        name, sep, value = field.partition(b"=")
+        if not sep or at + 4 + size > end:
+            raise IndexUnusable("a record header field is damaged")
+        fields[name.decode("ascii", "replace")] = value
+        at += 4 + size
+    return fields
+
+
+def _u32(fields: dict[str, bytes], name: str) -> int:
+    value = fields.get(name, b"")
+    if len(value) != 4:
+        raise IndexUnusable(f"a record lacks its {name} field")
+    return _U32.unpack(value)[0]
+
+
+def _u64(fields: dict[str, bytes], name: str) -> int:
+    value = fields.get(name, b"")
+    if len(value) != 8:
+        raise IndexUnusable(f"a record lacks its {name} field")
+    return int.from_bytes(value, "little")
+
+
+def _time(fields: dict[str, bytes], name: str) -> int:
+    value = fields.get(name, b"")
+    if len(value) != 8:
+        raise IndexUnusable(f"a record lacks its {name} field")
+    sec, nsec = struct.unpack("<II", value)
+    return sec * 1_000_000_000 + nsec
+
+
+def _record(buffer: bytes | memoryview, at: int) -> tuple[dict[str, bytes], int, int]:
+    """(header fields, data start, data end) of the record at ``at`` in ``buffer``."""
+    if at + 4 > len(buffer):
+        raise IndexUnusable("a record is cut short")
+    (head,) = _U32.unpack_from(buffer, at)
+    data_len_at = at + 4 + head
+    if data_len_at + 4 > len(buffer):
+        raise IndexUnusable("a record is cut short")
+    fields = _fields(memoryview(buffer)[at + 4 : data_len_at])
+    (size,) = _U32.unpack_from(buffer, data_len_at)
+    start = data_len_at + 4
+    if start + size > len(buffer):
+        raise IndexUnusable("a record's data is cut short")
+    return fields, start, start + size
+
+
+@dataclass(frozen=True)
+class _ChunkInfo:
+    position: int
+    start_ns: int
+    counts: dict[int, int]
+
+
+class Ros1IndexReader:
+    """The connections of one ROS1 bag, and its wanted messages read through its index."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.file = RandomFile(self.path)
+        try:
+            self._open()
+        except BaseException:
+            self.file.close()
+            raise
+
+    def _open(self) -> None:
+        start = self.file.read(0, min(self.file.size, 8192))  # the header record is padded to 4 KiB
+        if not start.startswith(MAGIC):
+            raise IndexUnusable("not a ROS1 bag of format 2.0")
+        fields, _, _ = _record(start, len(MAGIC))
+        if fields.get("op") != bytes([OP_BAG_HEADER]):
+            raise IndexUnusable("the bag header is damaged")
+        index_pos = _u64(fields, "index_pos")
+        if index_pos == 0:
+            raise IndexUnusable("the bag is not indexed")
+        if fields.get("encryptor"):
+            raise IndexUnusable("the bag is encrypted")
+        n_connections, n_chunks = _u32(fields, "conn_count"), _u32(fields, "chunk_count")
+        index = self.file.read(index_pos, self.file.size - index_pos)
+        at = 0
+        connections: dict[int, IndexedConnection] = {}
+        for _ in range(n_connections):
+            head, data_start, data_end = _record(index, at)
+            if head.get("op") != bytes([OP_CONNECTION]):
+                raise IndexUnusable("the index's connection records are damaged")
+            body = _fields(memoryview(index)[data_start:data_end])
+            try:
+                topic = head["topic"].decode()
+                msgtype = body["type"].decode()
+                definition = body["message_definition"].decode()
+            except (KeyError, UnicodeDecodeError):
+                raise IndexUnusable("a connection record is damaged") from None
+            cid = _u32(head, "conn")
+            connections[cid] = IndexedConnection(
+                cid, normalize_topic(topic), normalize_msgtype(msgtype), "msg", definition, 0, False
+            )
+            at = data_end
+        chunks: list[_ChunkInfo] = []
+        for _ in range(n_chunks):
+            head, data_start, data_end = _record(index, at)
+            if head.get("op") != bytes([OP_CHUNK_INFO]) or _u32(head, "ver") != 1:
+                raise IndexUnusable("the index's chunk records are damaged or of an unknown version")
+            n = _u32(head, "count")
+            if data_end - data_start != 8 * n:
+                raise IndexUnusable("a chunk record is damaged")
+            pairs = struct.unpack_from(f"<{2 * n}I", index, data_start)
+            counts = dict(zip(pairs[::2], pairs[1::2], strict=True))
+            chunks.append(_ChunkInfo(_u64(head, "chunk_pos"), _time(head, "start_time") if n else 0, counts))
+            at = data_end
+        totals = dict.fromkeys(connections, 0)
+        for chunk in chunks:
+            for cid, count in chunk.counts.items():
+                if cid not in totals:
+                    raise IndexUnusable(f"a chunk record names connection {cid}, which the bag does not declare")
+                totals[cid] += count
+        self.connections = [
+            IndexedConnection(c.id, c.topic, c.msgtype, c.definition_format, c.definition, totals[c.id], False)
+            for c in connections.values()
+        ]
+        self._chunks = chunks
+
+    def close(self) -> None:
+        self.file.close()
+
+    @property
+    def bytes_read(self) -> int:
+        return self.file.bytes_read
+
+    def messages(self, wanted: Collection[int]) -> Iterator[tuple[int, int, bytes]]:
+        """``(connection id, log time ns, serialized message)`` of the wanted connections, in
+        time order (ties by chunk and offset, as rosbags orders them)."""
+        wanted = set(wanted)
+        chunks = [(c.start_ns, c) for c in self._chunks if wanted & c.counts.keys()]
+        yield from in_time_order(chunks, lambda chunk: self._chunk_messages(chunk, wanted))
+
+    def _chunk_messages(self, chunk: _ChunkInfo, wanted: set[int]) -> list[tuple[int, int, int, int, bytes]]:
+        head = self.file.read(chunk.position, min(_HEAD, self.file.size - chunk.position))
+        (header_len,) = _U32.unpack_from(head, 0) if len(head) >= 4 else (0,)
+        if header_len + 8 > len(head):
+            head = self.file.read(chunk.position, header_len + 8)
+        fields = _fields(head[4 : 4 + header_len])
+        if fields.get("op") != bytes([OP_CHUNK]):
+            raise IndexUnusable(f"no chunk where the index says one starts ({chunk.position})")
+        compression = fields.get("compression", b"").decode("ascii", "replace")
+        if compression not in DECOMPRESSORS:
+            raise IndexUnusable(f"a chunk is compressed with {compression!r}, which the fast reader does not know")
+        uncompressed = _u32(fields, "size")
+        (stored,) = _U32.unpack_from(head, 4 + header_len)
+        data_start = chunk.position + 8 + header_len
+        data_end = data_start + stored
+        index_size = min(_index_size(chunk), self.file.size - data_end)
+        if compression == "none":
+            entries = _index_entries(chunk, self.file.read(data_end, index_size))
+        else:  # the chunk and its index records, which follow it, in one read
+            block = self.file.read(data_start, stored + index_size)
+            entries = _index_entries(chunk, memoryview(block)[stored:])
+        if compression == "none" and stored != uncompressed:
+            raise IndexUnusable("an uncompressed chunk's size fields disagree")
+        offsets = sorted({offset for _, _, offset in entries} | {uncompressed})
+        extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
+        mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
+        if compression == "none":
+            ranges = [(data_start + o, data_start + extent[o]) for _, _, o in mine]
+            buffers: dict[int, tuple[bytes, int]] = {}
+            for lo, hi, covered in merged(ranges):
+                data = self.file.read(lo, hi - lo)
+                for i in covered:
+                    buffers[mine[i][2]] = (data, lo - data_start)
+        else:
+            data = DECOMPRESSORS[compression](memoryview(block)[:stored])
+            # Held until the next chunk's is made: freeing a chunk-sized buffer first lets malloc
+            # give the pages back, and faulting them in again costs more than decompressing.
+            self._last_chunk = data
+            if len(data) != uncompressed:
+                raise IndexUnusable("a chunk does not decompress to its declared size")
+            buffers = {o: (data, 0) for _, _, o in mine}
+        out = []
+        for t, cid, offset in mine:
+            buffer, base = buffers[offset]
+            out.append((t, chunk.position, offset, cid, _message(buffer, offset - base, cid, t)))
+        return out
+
+
+def _index_size(chunk: _ChunkInfo) -> int:
+    """The bytes of a chunk's index-data records: each a 47-byte header (op, ver, conn, count),
+    two lengths and 12 bytes a message (rosbag writes no other header)."""
+    return sum(55 + 12 * n for n in chunk.counts.values())
+
+
+def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int, int, int]]:
+    """``(connection, time, offset)`` of every message of the chunk, from its index records."""
+    entries: list[tuple[int, int, int]] = []
+    pos = 0
+    for _ in chunk.counts:
+        fields, start, end = _record(block, pos)
+        if fields.get("op") != bytes([OP_INDEX_DATA]) or _u32(fields, "ver") != 1:
+            raise IndexUnusable("a chunk's index records are damaged")
+        cid, count = _u32(fields, "conn"), _u32(fields, "count")
+        if chunk.counts.get(cid) != count or end - start != 12 * count:
+            raise IndexUnusable("a chunk's index records disagree with the bag's index")
+        for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end]):
+            entries.append((cid, sec * 1_000_000_000 + nsec, offset))
+        pos = end
+    return entries
+
+
+def _message(buffer: bytes, at: int, cid: int, time_ns: int) -> bytes:
+    """The data of the message record at ``at``, checked against the index entry."""
+    fields, start, end = _record(buffer, at)
+    if fields.get("op") == bytes([OP_CONNECTION]):  # some writers put the connection record first
+        fields, start, end = _record(buffer, end)
+    if fields.get("op") != bytes([OP_MESSAGE]) or _u32(fields, "conn") != cid or _time(fields, "time") != time_ns:
+        raise IndexUnusable("a message record is not the one the index names")
+    return bytes(buffer[start:end])

@@ -1,0 +1,258 @@
+"""The index readers (``bags.ros1_index``, ``bags.mcap_index``) against the library's path.
+
+Real bags written by ``synth`` in every format it writes (ROS1 plain and lz4, ROS2 MCAP plain
+and zstd, ROS2 SQLite, a standalone MCAP), with small camera images so that most chunks hold
+nothing the converter wants. Each converts to the same arrays by both paths; a damaged index
+falls back to the library or fails clearly, never gives other arrays.
+"""
+
+from __future__ import annotations
+
+import itertools
+import shutil
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from marslgpr_data.bags import BagFormat
+from marslgpr_data.bags.indexed import IndexUnusable, in_time_order, merged
+from marslgpr_data.bags.mcap_index import McapIndexReader
+from marslgpr_data.bags.reader import BagReader
+from marslgpr_data.bags.ros1_index import Ros1IndexReader, _record
+from marslgpr_data.convert import convert
+from marslgpr_data.h5 import open_sequence
+from marslgpr_data.synth import SynthConfig, synthesize
+
+from . import fuzzing
+
+WANTED = ["/gpr/traces", "/zed2i/zed_node/imu/data", "/joint_states", "/husky_velocity_controller/odom"]
+CASES = {
+    "ros1": (BagFormat.ROS1, False),
+    "ros1-lz4": (BagFormat.ROS1, True),
+    "ros2-mcap": (BagFormat.ROS2_MCAP, False),
+    "ros2-mcap-zstd": (BagFormat.ROS2_MCAP, True),
+    "ros2-sqlite": (BagFormat.ROS2_SQLITE, False),
+    "mcap": (BagFormat.ROS2_MCAP, False),
+}
+
+
+@pytest.fixture(scope="module")
+def worlds(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Path]:
+    """One 12 s sequence with (small) cameras in the three formats, plain and compressed."""
+    out = {}
+    for compress in (False, True):
+        raw = tmp_path_factory.mktemp("fast") / "raw"
+        config = SynthConfig(duration_s=12.0, cameras=True, camera_size=(160, 120), compress=compress)
+        synthesize(raw, sequences=1, sites=["sand"], formats=list(BagFormat), config=config, seed=11)
+        out[compress] = raw
+    return out
+
+
+def _sequence(worlds: dict[bool, Path], case: str, tmp_path: Path) -> tuple[Path, Path]:
+    """A copy of the case's sequence holding only that log: (sequence directory, bag path)."""
+    fmt, compress = CASES[case]
+    (seq,) = [p for p in worlds[compress].iterdir() if p.is_dir()]
+    home = tmp_path / "raw" / seq.name
+    home.mkdir(parents=True)
+    shutil.copy(seq / f"{seq.name}_poses.txt", home)
+    if case == "mcap":  # the storage file alone, as a standalone MCAP
+        (mcap,) = fmt.bag_path(seq, seq.name).glob("*.mcap")
+        shutil.copy(mcap, home / f"{seq.name}.mcap")
+        return home, home / f"{seq.name}.mcap"
+    shutil.copytree(seq / fmt.value, home / fmt.value)
+    return home, fmt.bag_path(home, seq.name)
+
+
+def _converted(home: Path, dest: Path, reader: str) -> tuple[dict[str, np.ndarray], object]:
+    (result,) = convert(home, dest, reader=reader)
+    assert result.status == "converted", result.message
+    with open_sequence(result.output) as f:
+        return fuzzing.arrays_of(result.output), f.provenance
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_both_paths_give_the_same_file(worlds: dict[bool, Path], tmp_path: Path, case: str) -> None:
+    home, _ = _sequence(worlds, case, tmp_path)
+    fast, fast_made = _converted(home, tmp_path / "auto", "auto")
+    plain, plain_made = _converted(home, tmp_path / "library", "library")
+    assert fuzzing.same_arrays(fast, plain)
+    assert fast_made.read_digest == plain_made.read_digest and fast_made.read_digest is not None
+    assert fast_made.counts == plain_made.counts and fast_made.warnings == plain_made.warnings
+    assert plain_made.reader == "library"
+    if case == "ros2-sqlite":
+        assert fast_made.reader.startswith("library (SQLite storage"), fast_made.reader
+    else:
+        assert fast_made.reader == "index"
+
+
+@pytest.mark.parametrize("case", ["ros1", "ros2-mcap", "mcap"])
+def test_the_index_path_skips_the_images(worlds: dict[bool, Path], tmp_path: Path, case: str) -> None:
+    """Of an uncompressed bag only headers, indexes and the wanted records are read."""
+    _, bag = _sequence(worlds, case, tmp_path)
+    with BagReader([bag]) as reader:
+        n = sum(1 for _ in reader.messages(WANTED))
+        read = reader.bytes_read
+    size = sum(p.stat().st_size for p in ([bag] if bag.is_file() else bag.iterdir()))
+    assert n > 1000 and read is not None
+    assert read < 0.35 * size, (read, size)  # images are 160x120 here; real ones are ~100 times larger
+
+
+@pytest.mark.parametrize("case", ["ros1-lz4", "ros2-mcap-zstd"])
+def test_compressed_chunks_are_read_whole_once(worlds: dict[bool, Path], tmp_path: Path, case: str) -> None:
+    _, bag = _sequence(worlds, case, tmp_path)
+    storage = fuzzing.storage_file(bag)
+    with BagReader([bag]) as reader:
+        assert reader.path == "index"
+        sum(1 for _ in reader.messages(WANTED))
+        # Each chunk once, whole; only its header's first bytes (256 of them) are read twice.
+        assert reader.bytes_read is not None and reader.bytes_read <= 1.01 * storage.stat().st_size
+
+
+def test_the_readers_count_what_the_index_declares(worlds: dict[bool, Path], tmp_path: Path) -> None:
+    _, ros1 = _sequence(worlds, "ros1", tmp_path / "a")
+    _, mcap = _sequence(worlds, "mcap", tmp_path / "b")
+    for reader in (Ros1IndexReader(ros1), McapIndexReader(mcap)):
+        try:
+            counts = {c.topic: c.count for c in reader.connections}
+            by_id = {c.id: c.topic for c in reader.connections}
+            seen: dict[str, int] = {}
+            last: dict[str, int] = {}
+            for cid, t, _ in reader.messages([c.id for c in reader.connections if c.topic in WANTED]):
+                topic = by_id[cid]
+                seen[topic] = seen.get(topic, 0) + 1
+                assert t >= last.get(topic, 0)
+                last[topic] = t
+            assert seen == {t: counts[t] for t in WANTED}
+        finally:
+            reader.close()
+
+
+def _ros1_first_index_data(bag: Path) -> int:
+    """Where the first chunk's index-data records begin."""
+    data = bag.read_bytes()
+    at = 13 + 4 + struct.unpack_from("<I", data, 13)[0]
+    at += 4 + struct.unpack_from("<I", data, at)[0]  # past the bag header record: the first chunk
+    head = struct.unpack_from("<I", data, at)[0]
+    size = struct.unpack_from("<I", data, at + 4 + head)[0]
+    return at + 4 + head + 4 + size
+
+
+@pytest.mark.parametrize("damage", ["chunk index record", "summary", "message index"])
+def test_a_damaged_index_falls_back_or_fails_clearly(worlds: dict[bool, Path], tmp_path: Path, damage: str) -> None:
+    case = "ros1" if damage == "chunk index record" else "ros2-mcap"
+    home, bag = _sequence(worlds, case, tmp_path)
+    storage = fuzzing.storage_file(bag)
+    pristine, _ = _converted(home, tmp_path / "pristine", "library")
+    data = bytearray(storage.read_bytes())
+    if damage == "chunk index record":
+        at = _ros1_first_index_data(storage)
+        data[at + 4 + 47 + 4] ^= 0x40  # the first entry's time
+    else:
+        from mcap.reader import make_reader
+
+        with storage.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None
+        chunk = summary.chunk_indexes[0]
+        at = min(chunk.message_index_offsets.values()) + 20 if damage == "message index" else chunk.chunk_start_offset
+        if damage == "summary":  # a chunk index's position, in the summary section (its CRC catches it)
+            at = storage.read_bytes().rfind(struct.pack("<Q", chunk.chunk_start_offset))
+        data[at] ^= 0x10
+    storage.write_bytes(bytes(data))
+    (result,) = convert(home, tmp_path / "out")
+    if result.status == "failed":
+        assert str(home) in result.message and "unexpected" not in result.message, result.message
+        return
+    with open_sequence(result.output) as f:
+        reader = f.provenance.reader
+    assert reader.startswith("library ("), reader
+    assert fuzzing.same_arrays(fuzzing.arrays_of(result.output), pristine) or damage == "chunk index record"
+
+
+def test_a_record_the_index_misnames_is_never_given(worlds: dict[bool, Path], tmp_path: Path) -> None:
+    """The index points at a record of another connection: the index path gives it up, and
+    the library (which trusts the same index) then fails clearly."""
+    home, bag = _sequence(worlds, "ros1", tmp_path)
+    data = bytearray(bag.read_bytes())
+    at = _ros1_first_index_data(bag)
+    _, first, end = _record(data, at)  # the first chunk's first two index-data records
+    _, second, _ = _record(data, end)
+    # Swap their first entries' offsets: each now names the other connection's record.
+    a, b = bytes(data[first + 8 : first + 12]), bytes(data[second + 8 : second + 12])
+    data[first + 8 : first + 12], data[second + 8 : second + 12] = b, a
+    bag.write_bytes(bytes(data))
+    with BagReader([bag]) as reader, pytest.raises(IndexUnusable, match="not the one the index names"):
+        list(reader.messages(WANTED))
+    (result,) = convert(home, tmp_path / "out")
+    assert result.status == "failed" and str(bag) in result.message and "download it again" in result.message
+
+
+def test_an_index_given_up_mid_read_is_read_again_by_the_library(worlds: dict[bool, Path], tmp_path: Path) -> None:
+    """A chunk whose header disagrees with itself (its size field) stops the index path at that
+    chunk; the library, which does not read that field, converts the bag, and the file says so."""
+    home, bag = _sequence(worlds, "ros1", tmp_path)
+    pristine, _ = _converted(home, tmp_path / "pristine", "library")
+    data = bytearray(bag.read_bytes())
+    at = _ros1_first_index_data(bag)
+    size_field = data.rfind(b"size=", 0, at) + 5  # the first chunk's uncompressed size
+    (size,) = struct.unpack_from("<I", data, size_field)
+    struct.pack_into("<I", data, size_field, size + 1)
+    bag.write_bytes(bytes(data))
+    (result,) = convert(home, tmp_path / "out")
+    assert result.status == "converted", result.message
+    assert result.reader.startswith("library (the index was given up mid-read"), result.reader
+    assert fuzzing.same_arrays(fuzzing.arrays_of(result.output), pristine)
+    with open_sequence(result.output) as f:
+        assert f.provenance.reader == result.reader
+
+
+@given(st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 300)), max_size=40), st.integers(0, 500))
+def test_merged_reads_cover_every_range_once(pairs: list[tuple[int, int]], gap: int) -> None:
+    ranges = [(lo, lo + n) for lo, n in pairs]
+    reads = list(merged(ranges, gap))
+    assert sorted(i for _, _, covered in reads for i in covered) == list(range(len(ranges)))
+    for start, stop, covered in reads:
+        assert all(start <= ranges[i][0] and ranges[i][1] <= stop for i in covered)
+        assert start == min(ranges[i][0] for i in covered) and stop == max(ranges[i][1] for i in covered)
+    for (_, stop, _), (start, _, _) in itertools.pairwise(reads):
+        assert start - stop >= gap
+
+
+@given(st.lists(st.lists(st.integers(0, 1000), min_size=1, max_size=8), max_size=8))
+def test_in_time_order_gives_every_message_in_order(chunks: list[list[int]]) -> None:
+    listed = [(min(times), (pos, times)) for pos, times in enumerate(chunks)]
+
+    def read(chunk: tuple[int, list[int]]) -> list[tuple[int, int, int, int, bytes]]:
+        pos, times = chunk
+        return [(t, pos, i, pos, b"") for i, t in enumerate(times)]
+
+    out = list(in_time_order(listed, read))
+    everything = sorted((t, pos, i) for pos, times in enumerate(chunks) for i, t in enumerate(times))
+    assert [(t, cid) for cid, t, _ in out] == [(t, pos) for t, pos, _ in everything]
+
+
+@pytest.mark.parametrize("case", ["ros1", "ros2-mcap-zstd", "ros2-sqlite"])
+def test_bulk_decoding_gives_what_decoding_one_by_one_gives(
+    worlds: dict[bool, Path], tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from marslgpr_data.bags import bulk
+    from marslgpr_data.convert import decode
+
+    home, _ = _sequence(worlds, case, tmp_path)
+    counted: list[int] = []
+    original = decode.Extract.add_batch
+
+    def counting(self: decode.Extract, *args: object) -> None:
+        original(self, *args)  # type: ignore[arg-type]
+        counted.append(self.bulk_messages)
+
+    monkeypatch.setattr(decode.Extract, "add_batch", counting)
+    fast, _ = _converted(home, tmp_path / "bulk", "auto")
+    assert counted and max(counted) > 1000  # nearly every message went the bulk way
+    monkeypatch.setattr(bulk, "groups", lambda store, msgtype, messages, cdr: ([], list(range(len(messages)))))
+    one_by_one, _ = _converted(home, tmp_path / "generic", "auto")
+    assert fuzzing.same_arrays(fast, one_by_one)
