@@ -195,7 +195,7 @@ def test_convert_verbose_says_why_skipped_and_what_was_read(
     out, err = capsys.readouterr()
     bag = raw / first / "ros1" / f"{first}.bag"
     assert f"{first}: read the ros1 bag {bag} and the poses " in err
-    assert "by the index path" in err and "GPR traces)" in err
+    assert "read by index)" in err and "GPR traces)" in err
     assert "converted" in out and "ConvertStatus" not in out
     assert "1 sequence: 1 converted, 0 skipped, 0 failed" in out
     assert main(["convert", str(raw), str(dest), "-v"]) == 0
@@ -204,7 +204,7 @@ def test_convert_verbose_says_why_skipped_and_what_was_read(
     assert f"{second}: read the ros1 bag" in err
     assert "2 sequences: 1 converted, 1 skipped, 0 failed" in out
     assert main(["convert", str(raw), str(tmp_path / "library"), "--sequences", first, "--reader", "library", "-v"]) == 0
-    assert "by the library path" in capsys.readouterr().err
+    assert "read by library)" in capsys.readouterr().err
 
 
 def test_convert_quiet_prints_no_table(raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

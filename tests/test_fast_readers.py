@@ -84,7 +84,7 @@ def test_both_paths_give_the_same_file(worlds: dict[bool, Path], tmp_path: Path,
     assert fast_made.counts == plain_made.counts and fast_made.warnings == plain_made.warnings
     assert plain_made.reader == "library"
     if case == "ros2-sqlite":
-        assert fast_made.reader.startswith("library (SQLite storage"), fast_made.reader
+        assert fast_made.reader.startswith("library (SQLite storage: "), fast_made.reader
     else:
         assert fast_made.reader == "index"
 

@@ -101,7 +101,8 @@ class _Walker:
         size = SIZES.get(name)
         if size is None:
             raise _NotFixed
-        self._align(size)
+        if count:  # an empty sequence has no element to align
+            self._align(size)
         if self.at + size * count > len(self.data):
             raise _NotFixed
         dtype = np.dtype(DTYPES.get(name, f"<{name[0] if name[0] in 'iu' else 'f'}{size}"))

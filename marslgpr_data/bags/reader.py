@@ -68,14 +68,14 @@ def _indexed_files(path: Path) -> list[Path]:
     if path.is_file():
         if path.suffix in (".bag", ".mcap"):
             return [path]
-        raise IndexUnusable(f"{path.suffix} files are read by the library")
+        raise IndexUnusable(f"no index reader for {path.suffix} files")
     metadata = path / "metadata.yaml"
     text = metadata.read_text(encoding="utf-8", errors="replace") if metadata.is_file() else ""
     if not re.search(r"storage_identifier:\s*['\"]?mcap", text):
-        raise IndexUnusable("SQLite storage is read by the library (its query reads only the wanted topics)")
+        raise IndexUnusable("SQLite storage: its query reads only the wanted topics")
     files = sorted(path.glob("*.mcap"))
     if not files or re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
-        raise IndexUnusable("the bag's files or messages are compressed one by one")
+        raise IndexUnusable("the bag's files or messages are compressed one by one, not its chunks")
     return files
 
 

@@ -207,7 +207,7 @@ def _what_was_done(result: Any, job: Any) -> str:
     if result.status is ConvertStatus.CONVERTED:
         traces = plural(result.counts.get("gpr_traces", 0), "GPR trace")
         return (
-            f"{result.name}: read {log} (described by {job.topics.source}; by the {result.reader} path); "
+            f"{result.name}: read {log} (described by {job.topics.source}; read by {result.reader}); "
             f"wrote {result.output} ({traces})"
         )
     return f"{result.name}: failed reading {log}"
@@ -292,8 +292,14 @@ def _describe(summary: Any) -> list[str]:
         f"raw traces {'kept' if summary.keeps_raw else 'not kept'}",
         "counts: " + ", ".join(f"{k}={v}" for k, v in made.counts.items()),
         *(f"warning: {w}" for w in made.warnings),
-        f"converted from {made.source_format}" + (f", below {made.source_root}:" if made.source_root else ":"),
-        *(f"  {s.path}  {s.size:,} bytes  sha256 {s.sha256 or '-'}" for s in made.sources),
+        f"converted from {made.source_format}"
+        + (f", read by {made.reader}" if made.reader else "")
+        + (f", below {made.source_root}:" if made.source_root else ":"),
+        *(
+            f"  {s.path}  {s.size:,} bytes  sha256 {s.sha256 or '-'}" + ("  (read in part)" if s.partial else "")
+            for s in made.sources
+        ),
+        *([f"  read_digest {made.read_digest}"] if made.read_digest else []),
         "parameters: " + json.dumps(made.parameters),
         *(f"history: {h}" for h in made.history),
     ]

@@ -59,6 +59,14 @@ class Extract:
             generic = list(rest)
             for group in groups:
                 got = self._bulk(role, group, log_ns[group.indexes])
+                if got is not None:  # the first message decoded both ways: a layout read wrong shows
+                    first_i = int(group.indexes[0])
+                    if first_i not in decoded:
+                        decoded[first_i] = reader.decode(messages[first_i])
+                    stamp, row = self._one(role, messages[first_i].log_ns, decoded[first_i])
+                    one, many = np.asarray(row), np.asarray(got[1][0])
+                    if stamp != got[0][0] or not np.array_equal(one, many, equal_nan=one.dtype.kind == "f"):
+                        got = None
                 if got is None:
                     generic.extend(int(i) for i in group.indexes)
                     continue
