@@ -11,10 +11,12 @@ bag through the library instead (``reader.BagReader``).
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import TypeVar
 
@@ -106,33 +108,39 @@ def in_time_order(
     Chunks are read in order of their start and a message is given once no chunk still to be
     read can hold an earlier one, so only the chunks that overlap in time are held at once.
     """
-    pending: list[Message] = []
+    pending: list[Message] = []  # sorted; chunks of a bag rarely overlap, so mostly one chunk's
     for start_ns, chunk in sorted(chunks, key=lambda c: c[0]):
-        while pending and pending[0][0] < start_ns:
-            t, _, _, cid, data = heapq.heappop(pending)
+        ready = bisect.bisect_left(pending, (start_ns,))
+        for t, _, _, cid, data in pending[:ready]:
             yield cid, t, data
-        for message in read(chunk):
-            heapq.heappush(pending, message)
-    while pending:
-        t, _, _, cid, data = heapq.heappop(pending)
+        messages = sorted(read(chunk))
+        pending = list(heapq.merge(pending[ready:], messages)) if ready < len(pending) else messages
+    for t, _, _, cid, data in pending:
         yield cid, t, data
 
 
 def typestore_of(connections: Iterable[IndexedConnection]) -> Typestore:
-    """A typestore of the definitions the bag embeds for ``connections`` (as rosbags' AnyReader builds it)."""
+    """A typestore of the definitions the bag embeds for ``connections`` (as rosbags' AnyReader
+    builds it). The same definitions give the same store, whose compiled (de)serializers are
+    then reused from one bag to the next."""
+    return _typestore(frozenset((c.msgtype, c.definition_format, c.definition) for c in connections))
+
+
+@lru_cache(maxsize=16)
+def _typestore(definitions: frozenset[tuple[str, str, str]]) -> Typestore:
     types: dict = {}
     separator = "=" * 80 + "\n"
-    for connection in connections:
+    for msgtype, definition_format, definition in sorted(definitions):
         try:
-            if connection.definition_format == "msg":
-                types.update(get_types_from_msg(connection.definition, connection.msgtype))
-            elif connection.definition.startswith(f"{separator}IDL: "):
-                for part in connection.definition.split(separator)[1:]:
+            if definition_format == "msg":
+                types.update(get_types_from_msg(definition, msgtype))
+            elif definition.startswith(f"{separator}IDL: "):
+                for part in definition.split(separator)[1:]:
                     types.update(get_types_from_idl(part.split("\n", 1)[1]))
             else:
-                types.update(get_types_from_idl(connection.definition))
+                types.update(get_types_from_idl(definition))
         except Exception as exc:  # a damaged definition fails in the parser, in any way
-            raise IndexUnusable(f"the definition of {connection.msgtype} cannot be parsed ({exc})") from None
+            raise IndexUnusable(f"the definition of {msgtype} cannot be parsed ({exc})") from None
     store = get_typestore(Stores.EMPTY)
     store.register(types)
     return store

@@ -22,8 +22,10 @@ from __future__ import annotations
 import hashlib
 import heapq
 import re
+import struct
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from types import TracebackType
 from typing import NamedTuple, Self
@@ -36,6 +38,14 @@ from ..errors import DataError, MarsLGPRError, ParameterError
 from .indexed import IndexedConnection, IndexUnusable, typestore_of
 from .mcap_index import McapIndexReader
 from .ros1_index import Ros1IndexReader
+
+_FRAME = struct.Struct("<qQ")
+
+
+@cache
+def _topic_bytes(topic: str) -> bytes:
+    return topic.encode() + b"\0"
+
 
 READERS = ("auto", "library")
 """``auto``: the bag's index where it can be used, else the library; ``library``: always rosbags."""
@@ -96,6 +106,7 @@ class BagReader:
         self._by_topic: dict[str, list[Connection]] = {}
         self._indexed_by_topic: dict[str, list[tuple[int, IndexedConnection]]] = {}
         self._digest = hashlib.sha256()
+        self._pending: list[bytes | memoryview] = []
         self.typestore: Typestore | None = None
         """The types of the messages of the last ``raw_messages`` (the bag's own definitions)."""
 
@@ -110,6 +121,7 @@ class BagReader:
     @property
     def digest(self) -> str:
         """The sha256 of the messages given so far (topic, log time, bytes)."""
+        self._flush_digest()
         return self._digest.hexdigest()
 
     @property
@@ -222,8 +234,10 @@ class BagReader:
                 c = by_file[i][cid]
                 yield RawMessage(c.topic, c.msgtype, c.cdr, timestamp, data)
 
+        streams = [stream(i) for i in sorted(by_file)]
+        merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m.log_ns)
         try:
-            for message in heapq.merge(*map(stream, sorted(by_file)), key=lambda m: m.log_ns):
+            for message in merged:
                 self._account(message.topic, message.log_ns, message.data)
                 yield message
         except (MarsLGPRError, IndexUnusable):
@@ -248,5 +262,12 @@ class BagReader:
             yield message.topic, message.log_ns, self.decode(message)
 
     def _account(self, topic: str, timestamp: int, raw: bytes | memoryview) -> None:
-        self._digest.update(f"{topic}\0{timestamp}\0{len(raw)}\0".encode())
-        self._digest.update(raw)
+        """Each message into ``digest``: its topic, then its log time and length (int64 and uint64,
+        little-endian), then its bytes; hashed a batch at a time, one call instead of thousands."""
+        self._pending.extend((_topic_bytes(topic), _FRAME.pack(timestamp, len(raw)), raw))
+        if len(self._pending) >= 12288:
+            self._flush_digest()
+
+    def _flush_digest(self) -> None:
+        self._digest.update(b"".join(self._pending))
+        self._pending.clear()

@@ -17,6 +17,7 @@ import bz2
 import struct
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 from lz4.frame import decompress as lz4_decompress
@@ -253,8 +254,24 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
     return entries
 
 
+_TIME_FIELD = b"\x0d\x00\x00\x00time="
+_TIME = struct.Struct("<II")
+
+
+@cache
+def _message_header_start(cid: int) -> bytes:
+    """What a message record of connection ``cid`` starts with as rosbag writes it: the header's
+    length (38), its op field and its conn field; the time field follows."""
+    return b"\x26\x00\x00\x00\x04\x00\x00\x00op=\x02\x09\x00\x00\x00conn=" + _U32.pack(cid) + _TIME_FIELD
+
+
 def _message(buffer: bytes, at: int, cid: int, time_ns: int) -> bytes:
     """The data of the message record at ``at``, checked against the index entry."""
+    expected = _message_header_start(cid) + _TIME.pack(*divmod(time_ns, 1_000_000_000))
+    if buffer[at : at + 42] == expected and at + 46 <= len(buffer):  # the usual record, checked whole
+        (size,) = _U32.unpack_from(buffer, at + 42)
+        if at + 46 + size <= len(buffer):
+            return bytes(buffer[at + 46 : at + 46 + size])
     fields, start, end = _record(buffer, at)
     if fields.get("op") == bytes([OP_CONNECTION]):  # some writers put the connection record first
         fields, start, end = _record(buffer, end)
