@@ -91,12 +91,13 @@ def main() -> None:
         server.wait()
     print(f"{total / 1e9:.2f} GB in {args.files} files from {url} (python -m http.server), {os.cpu_count()} CPUs")
     print(f"best of {args.rounds} interleaved runs each")
-    print(f"{'client':<26} {'seconds':>8} {'MB/s':>8} {'vs curl':>8}")
+    print(f"{'client':<26} {'seconds':>8} {'MB/s':>8} {'vs curl':>8}   every run (s)")
     for name, seconds in rows:
-        print(f"{name:<26} {seconds:8.2f} {total / 1e6 / seconds:8.0f} {rows[0][1] / seconds:8.2f}")
+        every = " ".join(f"{t:.2f}" for t in times[name])
+        print(f"{name:<26} {seconds:8.2f} {total / 1e6 / seconds:8.0f} {rows[0][1] / seconds:8.2f}   {every}")
     results = Path(__file__).with_name("results")
     results.mkdir(exist_ok=True)
-    (results / "bench_download.json").write_text(json.dumps({"bytes": total, "rows": rows}, indent=2))
+    (results / "bench_download.json").write_text(json.dumps({"bytes": total, "rows": rows, "runs": times}, indent=2))
     shutil.rmtree(args.scratch, ignore_errors=True)
 
 

@@ -203,7 +203,8 @@ def test_convert_verbose_says_why_skipped_and_what_was_read(
     assert f"{first}: skipped: {dest / (first + '.h5')} is up to date" in err
     assert f"{second}: read the ros1 bag" in err
     assert "2 sequences: 1 converted, 1 skipped, 0 failed" in out
-    assert main(["convert", str(raw), str(tmp_path / "library"), "--sequences", first, "--reader", "library", "-v"]) == 0
+    library = ["convert", str(raw), str(tmp_path / "library"), "--sequences", first, "--reader", "library", "-v"]
+    assert main(library) == 0
     assert "read by library)" in capsys.readouterr().err
 
 

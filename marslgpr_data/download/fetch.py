@@ -7,7 +7,8 @@ cleanly. A confirmation page on the way (Google Drive's, see ``pages``) is passe
 page is reported, and no page is ever written to the ``.part``. The finished file's size and
 sha256 are checked before it is renamed into place (as pooch does); one of a file whose
 sha256 is not published, its size against the published one. A file that fails the check is
-deleted, never kept.
+deleted, never kept. The body is received, hashed and written at once, on three threads
+(``transfer``).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import requests
+import urllib3
 
 from .. import __version__
 from ..atomic import write_atomically
@@ -31,11 +33,8 @@ from ..catalogue.manifest import FileEntry
 from ..checksums import Cancelled, sha256_state
 from ..errors import DataError, OutputError
 from .pages import MAX_PAGE_BYTES, NotTheFileError, is_page, next_url
+from .transfer import CHUNK, ConnectionLost, Pipeline, body_reader, receive
 
-CHUNK = 1 << 16
-"""Bytes per write: small, so a dropped connection loses little of what arrived."""
-REPORT_EVERY = 1 << 22
-"""Progress is reported every 4 MiB: per chunk, a progress display would cost more than the copy."""
 MAX_PAGES = 3
 """Confirmation pages passed on the way to one file, at most (Drive shows one)."""
 _CONTENT_RANGE = re.compile(r"bytes (\d+)-(\d+)/(\d+|\*)")
@@ -366,33 +365,23 @@ def _stream(
     """Append the body to ``part`` (and to ``digest``); the bytes of the file on disk after.
     Past ``most`` bytes (the most the file may have) the body is left unread."""
     on_bytes(written)
-    reported = written
+    pipe = Pipeline(digest, written)
     try:
-        with part.open(mode) as out:
-            for chunk in response.iter_content(CHUNK):
-                transfers.check()
-                out.write(chunk)
-                digest.update(chunk)
-                written += len(chunk)
-                if written - reported >= REPORT_EVERY:
-                    on_bytes(written)
-                    reported = written
-                if written > most:
-                    break
+        with part.open(mode) as out, pipe.running(out):
+            receive(body_reader(response), pipe, most, on_bytes, transfers.check)
     except Cancelled:
         raise
-    except requests.exceptions.ContentDecodingError as exc:
+    except urllib3.exceptions.DecodeError as exc:
         raise RetryableError(f"{url}: the server sent an undecodable body ({type(exc).__name__})") from None
-    except (requests.ConnectionError, requests.Timeout, requests.exceptions.ChunkedEncodingError) as exc:
+    except ConnectionLost as exc:
         transfers.check()  # the main thread shut the socket down
-        detail = str(exc).rsplit(":", 1)[-1].strip(" )'\"") or type(exc).__name__
-        raise RetryableError(f"{url}: connection lost after {written} bytes ({detail})") from None
+        raise RetryableError(f"{url}: connection lost after {pipe.written} bytes ({exc})") from None
     except OSError as exc:
         transfers.check()
         raise OutputError(
             f"{part}: cannot write ({exc.strerror or exc}); free space on the destination and run again to resume"
         ) from None
-    return written
+    return pipe.written
 
 
 def fetch(
