@@ -93,3 +93,14 @@ def test_a_message_that_does_not_parse_has_no_layout() -> None:
     store = typestore(2)
     assert bulk.layout(store, "sensor_msgs/msg/Imu", b"\x00\x01\x00\x00" + b"\x05" * 10, True) is None
     assert bulk.layout(store, "no_such/msg/Type", b"\x00" * 64, False) is None
+
+
+def test_byte_is_signed_as_rosbags_reads_it() -> None:
+    store = typestore(1)
+    Byte = store.types["std_msgs/msg/Byte"]
+    raws = [bytes(serialize(Byte(data=v), "std_msgs/msg/Byte", 1)) for v in (-1, 5, -128)]
+    (group,), rest = bulk.groups(store, "std_msgs/msg/Byte", raws, False)
+    assert rest == [] and list(group.column("data")) == [
+        store.deserialize_ros1(r, "std_msgs/msg/Byte").data for r in raws
+    ]
+    assert list(group.column("data")) == [-1, 5, -128]

@@ -256,3 +256,120 @@ def test_bulk_decoding_gives_what_decoding_one_by_one_gives(
     monkeypatch.setattr(bulk, "groups", lambda store, msgtype, messages, cdr: ([], list(range(len(messages)))))
     one_by_one, _ = _converted(home, tmp_path / "generic", "auto")
     assert fuzzing.same_arrays(fast, one_by_one)
+
+
+# --- what a second read of the change found: each case against rosbags' own order and counts ---
+
+
+def _both(paths: list[Path], topics: list[str]) -> tuple[list, list, str, str, str]:
+    """(index path's messages, library's, their digests, the path auto took)."""
+    out = []
+    for reader in ("auto", "library"):
+        with BagReader(paths, reader) as bag:
+            out.append(([(m.topic, m.log_ns, bytes(m.data)) for m in bag.raw_messages(topics)], bag.digest, bag.path))
+    (fast, fast_digest, path), (plain, plain_digest, _) = out
+    return fast, plain, fast_digest, plain_digest, path
+
+
+def _int32(value: int) -> bytes:
+    from marslgpr_data.bags.types import serialize, typestore
+
+    return bytes(serialize(typestore(1).types["std_msgs/msg/Int32"](data=value), "std_msgs/msg/Int32", 1))
+
+
+def test_ties_in_time_come_in_rosbags_order(tmp_path: Path) -> None:
+    """Equal log times: rosbags orders by the connection's place in the request, then by chunk
+    and index order; a topic recorded on two connections keeps that order too."""
+    from rosbags.rosbag1 import Writer
+
+    from marslgpr_data.bags.types import typestore
+
+    bag = tmp_path / "ties.bag"
+    store = typestore(1)
+    with Writer(bag) as writer:
+        b = writer.add_connection("/b", "std_msgs/msg/Int32", typestore=store)
+        a = writer.add_connection("/a", "std_msgs/msg/Int32", typestore=store)
+        a2 = writer.add_connection("/a", "std_msgs/msg/Int32", typestore=store, callerid="/other")
+        writer.write(b, 10, _int32(1))
+        writer.write(a, 10, _int32(2))
+        writer.write(a2, 20, _int32(3))
+        writer.write(a, 20, _int32(4))
+        writer.write(b, 20, _int32(5))
+    for topics in (["/a", "/b"], ["/b", "/a"]):
+        fast, plain, fast_digest, plain_digest, path = _both([bag], topics)
+        assert path == "index" and fast == plain and fast_digest == plain_digest, (topics, fast, plain)
+
+
+def test_a_rosbag2_directory_is_read_as_its_metadata_lists_it(worlds: dict[bool, Path], tmp_path: Path) -> None:
+    """A stray copy of the storage file beside it is not part of the bag."""
+    _, bag = _sequence(worlds, "ros2-mcap", tmp_path)
+    (storage,) = bag.glob("*.mcap")
+    shutil.copy(storage, bag / "zz-copy.mcap")
+    fast, plain, fast_digest, plain_digest, path = _both([bag], WANTED)
+    assert path == "index" and len(fast) == len(plain) and fast_digest == plain_digest
+
+
+def test_an_mcap_whose_summary_defines_no_channels_is_read_by_the_library(tmp_path: Path) -> None:
+    from mcap.writer import CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    from marslgpr_data.bags.types import serialize, typestore
+
+    path = tmp_path / "bare.mcap"
+    store = typestore(2)
+    msgdef = "int32 data\n"
+    with path.open("wb") as f:
+        writer = McapWriter(f, compression=CompressionType.NONE, repeat_channels=False, repeat_schemas=False)
+        writer.start(profile="ros2")
+        schema = writer.register_schema("std_msgs/msg/Int32", "ros2msg", msgdef.encode())
+        channel = writer.register_channel("/a", "cdr", schema)
+        for i in range(3):
+            data = bytes(serialize(store.types["std_msgs/msg/Int32"](data=i), "std_msgs/msg/Int32", 2))
+            writer.add_message(channel, 10 + i, data, 10 + i)
+        writer.finish()
+    fast, plain, _, _, how = _both([path], ["/a"])
+    assert how.startswith("library (the summary does not define"), how
+    assert len(fast) == len(plain) == 3
+
+
+@pytest.mark.parametrize("damage", ["lz4 payload", "offset past the chunk"])
+def test_a_damaged_chunk_is_given_up_never_an_unexpected_error(
+    worlds: dict[bool, Path], tmp_path: Path, damage: str
+) -> None:
+    case = "ros1-lz4" if damage == "lz4 payload" else "ros1"
+    home, bag = _sequence(worlds, case, tmp_path)
+    with BagReader([bag]) as reader:
+        pristine = [(m.topic, m.log_ns, bytes(m.data)) for m in reader.raw_messages(WANTED)]
+    data = bytearray(bag.read_bytes())
+    at = _ros1_first_index_data(bag)
+    if damage == "lz4 payload":
+        data[at - 100] ^= 0xFF  # near the end of the first chunk's compressed data
+    else:
+        _, first, _ = _record(data, at)
+        struct.pack_into("<I", data, first + 8, 0x7FFF_FFFF)  # the first entry's offset
+    bag.write_bytes(bytes(data))
+    with BagReader([bag]) as reader, pytest.raises(IndexUnusable):
+        list(reader.raw_messages(WANTED))
+    (result,) = convert(home, tmp_path / "out")
+    if result.status == "failed":  # the library's clear error
+        assert "unexpected" not in result.message and str(bag) in result.message, result.message
+    else:  # the library read it: what it gives is what the file holds
+        assert result.reader.startswith("library (the index was given up"), result.reader
+    assert pristine
+
+
+def test_validate_reads_a_touched_bag_again_through_the_library_when_its_index_fails(
+    worlds: dict[bool, Path], tmp_path: Path
+) -> None:
+    from marslgpr_data.convert.identity import recorded_rereader
+    from marslgpr_data.h5.validate import validate_file
+
+    home, bag = _sequence(worlds, "ros1", tmp_path)
+    (result,) = convert(home, tmp_path / "h5")
+    data = bytearray(bag.read_bytes())
+    size_field = data.rfind(b"size=", 0, _ros1_first_index_data(bag)) + 5
+    struct.pack_into("<I", data, size_field, struct.unpack_from("<I", data, size_field)[0] + 1)
+    bag.write_bytes(bytes(data))  # same size, a new time, the same records: an index the fast path gives up
+    assert validate_file(result.output, reread_of=recorded_rereader) == []
+    (again,) = convert(home, tmp_path / "h5")
+    assert again.status == "skipped"

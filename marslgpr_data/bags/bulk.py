@@ -36,7 +36,8 @@ SIZES = {
     "uint64": 8,
     "float64": 8,
 }
-DTYPES = {"bool": "u1", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1", "uint8": "u1"}
+DTYPES = {"bool": "u1", "byte": "i1", "char": "u1", "octet": "u1", "int8": "i1", "uint8": "u1"}
+"""As rosbags reads them: ``byte`` is signed (numpy.byte), ``char`` unsigned."""
 CDR_HEADER = 4
 """A CDR message starts with its 4-byte encapsulation header; alignment counts from after it."""
 

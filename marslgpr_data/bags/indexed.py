@@ -71,6 +71,11 @@ class RandomFile:
         self.bytes_read += size
         return data
 
+    def will_need(self, offset: int, size: int) -> None:
+        """Ask the kernel to start reading a range now (a chunk to be read whole next)."""
+        if hasattr(os, "posix_fadvise") and 0 <= offset < self.size:
+            os.posix_fadvise(self.fd, offset, min(size, self.size - offset), os.POSIX_FADV_WILLNEED)
+
     def close(self) -> None:
         os.close(self.fd)
 
@@ -96,14 +101,14 @@ def merged(ranges: Iterable[tuple[int, int]], gap: int = MERGE_GAP) -> Iterator[
 
 Chunk = TypeVar("Chunk")
 Message = tuple[int, int, int, int, bytes]
-"""(log time ns, chunk position, offset in the chunk, connection id, serialized message)."""
+"""(log time ns, two keys that break ties as rosbags does, connection id, serialized message)."""
 
 
 def in_time_order(
     chunks: list[tuple[int, Chunk]], read: Callable[[Chunk], list[Message]]
 ) -> Iterator[tuple[int, int, bytes]]:
     """``(connection id, log time, data)`` of the messages of ``chunks`` (each with the earliest
-    log time it holds), in log-time order, ties by chunk position and offset (rosbags' order).
+    log time it holds), in log-time order, ties by the readers' two keys (rosbags' order).
 
     Chunks are read in order of their start and a message is given once no chunk still to be
     read can hold an earlier one, so only the chunks that overlap in time are held at once.

@@ -102,6 +102,11 @@ class McapIndexReader:
             raise IndexUnusable("the summary lists no chunks or no statistics")
         if any(c.message_index_length == 0 for c in chunks):
             raise IndexUnusable("a chunk has no message index")
+        indexed = {cid for c in chunks for cid in c.message_index_offsets}
+        if not channels or not indexed <= channels.keys():  # rosbags then scans the data section
+            raise IndexUnusable("the summary does not define every channel the chunks hold")
+        if not indexed <= statistics.channel_message_counts.keys():
+            raise IndexUnusable("the summary's statistics do not count every channel")
         self.connections = []
         for channel in channels.values():
             schema = schemas.get(channel.schema_id)
@@ -132,10 +137,18 @@ class McapIndexReader:
         order (ties by chunk position and offset, as rosbags orders them)."""
         wanted = set(wanted)
         chunks = [(c.message_start_time, c) for c in self._chunks if wanted & c.message_index_offsets.keys()]
+        order = [c for _, c in sorted(chunks, key=lambda c: c[0])]
+        following = {id(order[i]): order[i + 1] for i in range(len(order) - 1)}
         counted = dict.fromkeys(wanted, 0)
 
         def read(chunk: ChunkIndex) -> list[tuple[int, int, int, int, bytes]]:
-            out = self._chunk_messages(chunk, wanted)
+            try:
+                out = self._chunk_messages(chunk, wanted, following.get(id(chunk)))
+            except IndexUnusable:
+                raise
+            except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
+                why = f"{type(exc).__name__}: {exc}"
+                raise IndexUnusable(f"the chunk at {chunk.chunk_start_offset} cannot be read ({why})") from None
             for message in out:
                 counted[message[3]] += 1
             return out
@@ -145,7 +158,9 @@ class McapIndexReader:
         if counted != declared:
             raise IndexUnusable("the message indexes do not hold as many messages as the statistics declare")
 
-    def _chunk_messages(self, chunk: ChunkIndex, wanted: set[int]) -> list[tuple[int, int, int, int, bytes]]:
+    def _chunk_messages(
+        self, chunk: ChunkIndex, wanted: set[int], following: ChunkIndex | None
+    ) -> list[tuple[int, int, int, int, bytes]]:
         if chunk.compression not in DECOMPRESSORS:
             raise IndexUnusable(
                 f"a chunk is compressed with {chunk.compression!r}, which the fast reader does not know"
@@ -158,12 +173,16 @@ class McapIndexReader:
         else:
             indexes = memoryview(self.file.read(index_start, chunk.message_index_length))
         entries = _index_entries(indexes, index_start, chunk)
+        if any(offset >= chunk.uncompressed_size for _, _, offset in entries):
+            raise IndexUnusable("a message index points past its chunk's end")
         offsets = sorted({offset for _, _, offset in entries} | {chunk.uncompressed_size})
         extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
         mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
         start = _records_start(chunk)
         buffers: dict[int, tuple[bytes | memoryview, int]] = {}
         if compressed:
+            if following is not None and following.compression:  # read ahead while decompressing
+                self.file.will_need(following.chunk_start_offset, following.chunk_length)
             at = start - chunk.chunk_start_offset
             records = DECOMPRESSORS[chunk.compression](
                 bytes(block[at : at + chunk.compressed_size]), chunk.uncompressed_size
@@ -184,6 +203,8 @@ class McapIndexReader:
         for t, cid, offset in mine:
             buffer, base = buffers[offset]
             out.append((t, chunk.chunk_start_offset, offset, cid, _message(buffer, offset - base, cid, t)))
+        if out and min(out)[0] < chunk.message_start_time:
+            raise IndexUnusable("a chunk holds messages before the start time its index gives it")
         return out
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import heapq
+import itertools
 import re
 import struct
 from collections.abc import Collection, Iterator, Sequence
@@ -43,8 +44,8 @@ _FRAME = struct.Struct("<qQ")
 
 
 @cache
-def _topic_bytes(topic: str) -> bytes:
-    return topic.encode() + b"\0"
+def _topic_bytes(topic: str, msgtype: str) -> bytes:
+    return f"{topic}\0{msgtype}\0".encode()
 
 
 READERS = ("auto", "library")
@@ -83,10 +84,14 @@ def _indexed_files(path: Path) -> list[Path]:
     text = metadata.read_text(encoding="utf-8", errors="replace") if metadata.is_file() else ""
     if not re.search(r"storage_identifier:\s*['\"]?mcap", text):
         raise IndexUnusable("SQLite storage: its query reads only the wanted topics")
-    files = sorted(path.glob("*.mcap"))
-    if not files or re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
+    if re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
         raise IndexUnusable("the bag's files or messages are compressed one by one, not its chunks")
-    return files
+    listed = re.search(r"relative_file_paths:\s*\n((?:\s*-\s*.+\n?)+)", text)
+    names = [line.split("-", 1)[1].strip().strip("'\"") for line in listed.group(1).splitlines()] if listed else []
+    files = [path / name for name in names]
+    if not files or not all(f.suffix == ".mcap" and f.is_file() for f in files):
+        raise IndexUnusable("metadata.yaml lists no MCAP file of the bag that is there")
+    return files  # in the order the bag lists them: rosbag2 reads them one after another
 
 
 class BagReader:
@@ -103,6 +108,9 @@ class BagReader:
         """Which path reads the bag: ``index``, or ``library`` (with why, when ``auto`` fell back)."""
         self._reader: AnyReader | None = None
         self._indexed: list[Ros1IndexReader | McapIndexReader] = []
+        self._groups: list[list[int]] = []
+        """The index readers of each path: split ROS1 parts are merged by time, as rosbags does;
+        the files of one rosbag2 directory are read one after another."""
         self._by_topic: dict[str, list[Connection]] = {}
         self._indexed_by_topic: dict[str, list[tuple[int, IndexedConnection]]] = {}
         self._digest = hashlib.sha256()
@@ -155,10 +163,13 @@ class BagReader:
         return self
 
     def _open_indexed(self) -> None:
-        files = [f for path in self.paths for f in _indexed_files(path)]
-        for file in files:
-            opener = Ros1IndexReader if file.suffix == ".bag" else McapIndexReader
-            self._indexed.append(opener(file))
+        for path in self.paths:
+            group = []
+            for file in _indexed_files(path):
+                opener = Ros1IndexReader if file.suffix == ".bag" else McapIndexReader
+                group.append(len(self._indexed))
+                self._indexed.append(opener(file))
+            self._groups.append(group)
         for i, reader in enumerate(self._indexed):
             for connection in reader.connections:
                 self._indexed_by_topic.setdefault(connection.topic, []).append((i, connection))
@@ -168,6 +179,7 @@ class BagReader:
             reader.close()
         self._indexed.clear()
         self._indexed_by_topic.clear()
+        self._groups.clear()
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
@@ -213,7 +225,7 @@ class BagReader:
         }
         try:
             for connection, timestamp, raw in reader.messages(connections=connections):
-                self._account(connection.topic, timestamp, raw)
+                self._account(connection.topic, connection.msgtype, timestamp, raw)
                 yield RawMessage(*kinds[id(connection)], timestamp, raw)
         except MarsLGPRError:
             raise
@@ -230,20 +242,24 @@ class BagReader:
             by_file.setdefault(i, {})[connection.id] = connection
 
         def stream(i: int) -> Iterator[RawMessage]:
-            for cid, timestamp, data in self._indexed[i].messages(by_file[i]):
+            if i not in by_file:
+                return
+            for cid, timestamp, data in self._indexed[i].messages(list(by_file[i])):
                 c = by_file[i][cid]
                 yield RawMessage(c.topic, c.msgtype, c.cdr, timestamp, data)
 
-        streams = [stream(i) for i in sorted(by_file)]
-        merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m.log_ns)
+        paths = [itertools.chain.from_iterable(map(stream, group)) for group in self._groups]
+        merged = paths[0] if len(paths) == 1 else heapq.merge(*paths, key=lambda m: m.log_ns)
         try:
             for message in merged:
-                self._account(message.topic, message.log_ns, message.data)
+                self._account(message.topic, message.msgtype, message.log_ns, message.data)
                 yield message
         except (MarsLGPRError, IndexUnusable):
             raise
         except OSError as exc:
             raise self._fail(exc, "read the bag") from exc
+        except Exception as exc:  # anything the index readers did not foresee: the library will say
+            raise IndexUnusable(f"{type(exc).__name__}: {exc}") from exc
 
     def decode(self, message: RawMessage) -> object:
         """The message object of a raw message (the bag's own type definitions)."""
@@ -261,10 +277,11 @@ class BagReader:
         for message in self.raw_messages(topics):
             yield message.topic, message.log_ns, self.decode(message)
 
-    def _account(self, topic: str, timestamp: int, raw: bytes | memoryview) -> None:
-        """Each message into ``digest``: its topic, then its log time and length (int64 and uint64,
-        little-endian), then its bytes; hashed a batch at a time, one call instead of thousands."""
-        self._pending.extend((_topic_bytes(topic), _FRAME.pack(timestamp, len(raw)), raw))
+    def _account(self, topic: str, msgtype: str, timestamp: int, raw: bytes | memoryview) -> None:
+        """Each message into ``digest``: its topic and type, then its log time and length (int64
+        and uint64, little-endian), then its bytes; hashed a batch at a time, one call instead
+        of thousands."""
+        self._pending.extend((_topic_bytes(topic, msgtype), _FRAME.pack(timestamp, len(raw)), raw))
         if len(self._pending) >= 12288:
             self._flush_digest()
 

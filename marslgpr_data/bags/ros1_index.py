@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import bz2
 import struct
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -176,14 +176,30 @@ class Ros1IndexReader:
     def bytes_read(self) -> int:
         return self.file.bytes_read
 
-    def messages(self, wanted: Collection[int]) -> Iterator[tuple[int, int, bytes]]:
+    def messages(self, wanted: Sequence[int]) -> Iterator[tuple[int, int, bytes]]:
         """``(connection id, log time ns, serialized message)`` of the wanted connections, in
-        time order (ties by chunk and offset, as rosbags orders them)."""
-        wanted = set(wanted)
-        chunks = [(c.start_ns, c) for c in self._chunks if wanted & c.counts.keys()]
-        yield from in_time_order(chunks, lambda chunk: self._chunk_messages(chunk, wanted))
+        time order, ties as rosbags breaks them: by the connection's place in ``wanted``, then
+        by chunk, then by the message's place in the chunk's index."""
+        rank = {cid: i for i, cid in enumerate(dict.fromkeys(wanted))}
+        chunks = [(c.start_ns, (i, c)) for i, c in enumerate(self._chunks) if rank.keys() & c.counts.keys()]
+        order = sorted(chunks, key=lambda c: c[0])
+        following = {order[i][1][0]: order[i + 1][1][1] for i in range(len(order) - 1)}
 
-    def _chunk_messages(self, chunk: _ChunkInfo, wanted: set[int]) -> list[tuple[int, int, int, int, bytes]]:
+        def read(numbered: tuple[int, _ChunkInfo]) -> list[tuple[int, int, int, int, bytes]]:
+            seq, chunk = numbered
+            try:
+                return self._chunk_messages(chunk, seq, rank, following.get(seq))
+            except IndexUnusable:
+                raise
+            except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
+                why = f"{type(exc).__name__}: {exc}"
+                raise IndexUnusable(f"the chunk at {chunk.position} cannot be read ({why})") from None
+
+        yield from in_time_order(chunks, read)
+
+    def _chunk_messages(
+        self, chunk: _ChunkInfo, seq: int, rank: dict[int, int], following: _ChunkInfo | None
+    ) -> list[tuple[int, int, int, int, bytes]]:
         head = self.file.read(chunk.position, min(_HEAD, self.file.size - chunk.position))
         (header_len,) = _U32.unpack_from(head, 0) if len(head) >= 4 else (0,)
         if header_len + 8 > len(head):
@@ -206,28 +222,34 @@ class Ros1IndexReader:
             entries = _index_entries(chunk, memoryview(block)[stored:])
         if compression == "none" and stored != uncompressed:
             raise IndexUnusable("an uncompressed chunk's size fields disagree")
+        if any(offset >= uncompressed for _, _, offset in entries):
+            raise IndexUnusable("a chunk's index points past the chunk's end")
         offsets = sorted({offset for _, _, offset in entries} | {uncompressed})
         extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
-        mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
+        mine = [(t, cid, offset, i) for i, (cid, t, offset) in enumerate(entries) if cid in rank]
         if compression == "none":
-            ranges = [(data_start + o, data_start + extent[o]) for _, _, o in mine]
+            ranges = [(data_start + o, data_start + extent[o]) for _, _, o, _ in mine]
             buffers: dict[int, tuple[bytes, int]] = {}
             for lo, hi, covered in merged(ranges):
                 data = self.file.read(lo, hi - lo)
                 for i in covered:
                     buffers[mine[i][2]] = (data, lo - data_start)
         else:
+            if following is not None:  # read ahead the next chunk (about this one's size) while decompressing
+                self.file.will_need(following.position, data_end + index_size - chunk.position)
             data = DECOMPRESSORS[compression](memoryview(block)[:stored])
             # Held until the next chunk's is made: freeing a chunk-sized buffer first lets malloc
             # give the pages back, and faulting them in again costs more than decompressing.
             self._last_chunk = data
             if len(data) != uncompressed:
                 raise IndexUnusable("a chunk does not decompress to its declared size")
-            buffers = {o: (data, 0) for _, _, o in mine}
+            buffers = {o: (data, 0) for _, _, o, _ in mine}
         out = []
-        for t, cid, offset in mine:
+        for t, cid, offset, i in mine:
             buffer, base = buffers[offset]
-            out.append((t, chunk.position, offset, cid, _message(buffer, offset - base, cid, t)))
+            out.append((t, rank[cid], seq << 32 | i, cid, _message(buffer, offset - base, cid, t)))
+        if out and min(out)[0] < chunk.start_ns:
+            raise IndexUnusable("a chunk holds messages before the start time the index gives it")
         return out
 
 

@@ -65,8 +65,18 @@ class RosSource:
 
     def read_digest(self, topics: TopicMap) -> str:
         """The sha256 of the wanted messages (``RawStreams.read_digest``), read again without
-        decoding a message into rows: whether a touched bag still holds what was converted."""
-        with BagReader(list(self.paths)) as bag:
+        decoding a message into rows: whether a touched bag still holds what was converted.
+        An index given up mid-read is read again by the library, as ``read`` does; a bag whose
+        topics no longer fit the description is a ``DataError``."""
+        try:
+            return self._digest_of(topics, "auto")
+        except IndexUnusable:
+            return self._digest_of(topics, LIBRARY)
+        except ConfigError as exc:
+            raise DataError(str(exc)) from None
+
+    def _digest_of(self, topics: TopicMap, reader: str) -> str:
+        with BagReader(list(self.paths), reader) as bag:
             by_topic, _ = _roles_by_topic(bag, topics)
             for i, _ in enumerate(bag.raw_messages(list(by_topic))):
                 if i % 5000 == 0:

@@ -257,8 +257,9 @@ class Provenance:
         )
 
     def _reread_same(self, reread: Reread | None) -> Callable[[], bool] | None:
-        """Whether the bag still holds the records read (asked once, however many files)."""
-        if reread is None or self.read_digest is None:
+        """Whether the bag still holds the records read (asked once, however many files).
+        None for a file made with ``checksums``: its every source is compared by sha256."""
+        if reread is None or self.read_digest is None or self.checksums:
             return None
         answer: list[bool] = []
 
@@ -310,6 +311,7 @@ class Provenance:
         theirs_sources = [s.location(other.source_root) for s in other.sources]
         if mine_sources != theirs_sources:
             found.append("source files")
+        if found:  # already a different conversion: no source need be read to say so
             return found
         same = self._reread_same(reread)
         for recorded, now in zip(self.sources, other.sources, strict=True):
