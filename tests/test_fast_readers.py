@@ -19,9 +19,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from marslgpr_data.bags import BagFormat
-from marslgpr_data.bags.indexed import IndexUnusable, in_time_order, merged
+from marslgpr_data.bags.indexed import IndexUnusable, flatten, in_time_order, merged
 from marslgpr_data.bags.mcap_index import McapIndexReader
-from marslgpr_data.bags.reader import BagReader
+from marslgpr_data.bags.reader import BagReader, RawMessage, ReadDigest
 from marslgpr_data.bags.ros1_index import Ros1IndexReader, _record
 from marslgpr_data.convert import convert
 from marslgpr_data.h5 import open_sequence
@@ -230,7 +230,7 @@ def test_in_time_order_gives_every_message_in_order(chunks: list[list[int]]) -> 
         pos, times = chunk
         return [(t, pos, i, pos, b"") for i, t in enumerate(times)]
 
-    out = list(in_time_order(listed, read))
+    out = list(flatten(in_time_order(listed, read)))
     everything = sorted((t, pos, i) for pos, times in enumerate(chunks) for i, t in enumerate(times))
     assert [(t, cid) for cid, t, _ in out] == [(t, pos) for t, pos, _ in everything]
 
@@ -373,3 +373,21 @@ def test_validate_reads_a_touched_bag_again_through_the_library_when_its_index_f
     assert validate_file(result.output, reread_of=recorded_rereader) == []
     (again,) = convert(home, tmp_path / "h5")
     assert again.status == "skipped"
+
+
+@given(
+    st.lists(st.tuples(st.sampled_from(["/a", "/b"]), st.integers(0, 2**40), st.binary(max_size=20)), max_size=30),
+    st.lists(st.integers(0, 30), max_size=5),
+)
+def test_the_read_digest_does_not_depend_on_where_batches_end(messages: list, cuts: list[int]) -> None:
+    raw = [RawMessage(topic, "std_msgs/msg/Int32", False, t, data) for topic, t, data in messages]
+    whole, parts = ReadDigest(), ReadDigest()
+    whole.add(raw)
+    edges = [0, *sorted(c for c in cuts if c <= len(raw)), len(raw)]
+    for lo, hi in itertools.pairwise(edges):
+        parts.add(raw[lo:hi])
+    assert whole.hexdigest() == parts.hexdigest()
+    if raw:  # and it sees every field: another time, another length
+        other = ReadDigest()
+        other.add([raw[0]._replace(log_ns=raw[0].log_ns + 1), *raw[1:]])
+        assert other.hexdigest() != whole.hexdigest()

@@ -104,11 +104,9 @@ Message = tuple[int, int, int, int, bytes]
 """(log time ns, two keys that break ties as rosbags does, connection id, serialized message)."""
 
 
-def in_time_order(
-    chunks: list[tuple[int, Chunk]], read: Callable[[Chunk], list[Message]]
-) -> Iterator[tuple[int, int, bytes]]:
-    """``(connection id, log time, data)`` of the messages of ``chunks`` (each with the earliest
-    log time it holds), in log-time order, ties by the readers' two keys (rosbags' order).
+def in_time_order(chunks: list[tuple[int, Chunk]], read: Callable[[Chunk], list[Message]]) -> Iterator[list[Message]]:
+    """The messages of ``chunks`` (each with the earliest log time it holds) in log-time order,
+    ties by the readers' two keys (rosbags' order), a batch at a time.
 
     Chunks are read in order of their start and a message is given once no chunk still to be
     read can hold an earlier one, so only the chunks that overlap in time are held at once.
@@ -116,12 +114,19 @@ def in_time_order(
     pending: list[Message] = []  # sorted; chunks of a bag rarely overlap, so mostly one chunk's
     for start_ns, chunk in sorted(chunks, key=lambda c: c[0]):
         ready = bisect.bisect_left(pending, (start_ns,))
-        for t, _, _, cid, data in pending[:ready]:
-            yield cid, t, data
+        if ready:
+            yield pending[:ready]
         messages = sorted(read(chunk))
         pending = list(heapq.merge(pending[ready:], messages)) if ready < len(pending) else messages
-    for t, _, _, cid, data in pending:
-        yield cid, t, data
+    if pending:
+        yield pending
+
+
+def flatten(batches: Iterator[list[Message]]) -> Iterator[tuple[int, int, bytes]]:
+    """``(connection id, log time, data)`` of each message of ``batches``."""
+    for batch in batches:
+        for t, _, _, cid, data in batch:
+            yield cid, t, data
 
 
 def typestore_of(connections: Iterable[IndexedConnection]) -> Typestore:

@@ -30,7 +30,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
-from .indexed import IndexedConnection, IndexUnusable, RandomFile, in_time_order, merged
+from .indexed import IndexedConnection, IndexUnusable, Message, RandomFile, flatten, in_time_order, merged
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = struct.Struct("<BQQQI")
@@ -135,6 +135,10 @@ class McapIndexReader:
     def messages(self, wanted: Collection[int]) -> Iterator[tuple[int, int, bytes]]:
         """``(channel id, log time ns, serialized message)`` of the wanted channels, in log-time
         order (ties by chunk position and offset, as rosbags orders them)."""
+        return flatten(self.batches(wanted))
+
+    def batches(self, wanted: Collection[int]) -> Iterator[list[Message]]:
+        """The same messages as ``messages``, as lists of ``indexed.Message``."""
         wanted = set(wanted)
         chunks = [(c.message_start_time, c) for c in self._chunks if wanted & c.message_index_offsets.keys()]
         order = [c for _, c in sorted(chunks, key=lambda c: c[0])]

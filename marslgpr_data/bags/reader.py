@@ -26,7 +26,6 @@ import re
 import struct
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 from types import TracebackType
 from typing import NamedTuple, Self
@@ -40,12 +39,33 @@ from .indexed import IndexedConnection, IndexUnusable, typestore_of
 from .mcap_index import McapIndexReader
 from .ros1_index import Ros1IndexReader
 
-_FRAME = struct.Struct("<qQ")
+
+def _batched(items: Iterator[RawMessage], n: int) -> Iterator[list[RawMessage]]:
+    """Lists of ``n`` items (the last shorter): ``itertools.batched`` before Python 3.12."""
+    while batch := list(itertools.islice(items, n)):
+        yield batch
 
 
-@cache
-def _topic_bytes(topic: str, msgtype: str) -> bytes:
-    return f"{topic}\0{msgtype}\0".encode()
+class ReadDigest:
+    """The sha256 of a sequence of messages: of the sha256 of their labels (topic and type, each
+    ended by NUL), of their log times (int64), of their lengths (uint64, both little-endian) and
+    of their bytes, each in order. Messages are added a batch at a time; where the batches end
+    changes none of the four, so both read paths give the same."""
+
+    def __init__(self) -> None:
+        self._parts = [hashlib.sha256() for _ in range(4)]
+
+    def add(self, batch: Sequence[RawMessage]) -> None:
+        if not batch:
+            return
+        labels, stamps, sizes, data = self._parts
+        labels.update("".join(f"{m.topic}\0{m.msgtype}\0" for m in batch).encode())
+        stamps.update(struct.pack(f"<{len(batch)}q", *(m.log_ns for m in batch)))
+        sizes.update(struct.pack(f"<{len(batch)}Q", *(len(m.data) for m in batch)))
+        data.update(b"".join(m.data for m in batch))
+
+    def hexdigest(self) -> str:
+        return hashlib.sha256(b"".join(part.digest() for part in self._parts)).hexdigest()
 
 
 READERS = ("auto", "library")
@@ -113,8 +133,7 @@ class BagReader:
         the files of one rosbag2 directory are read one after another."""
         self._by_topic: dict[str, list[Connection]] = {}
         self._indexed_by_topic: dict[str, list[tuple[int, IndexedConnection]]] = {}
-        self._digest = hashlib.sha256()
-        self._pending: list[bytes | memoryview] = []
+        self._digest = ReadDigest()
         self.typestore: Typestore | None = None
         """The types of the messages of the last ``raw_messages`` (the bag's own definitions)."""
 
@@ -129,7 +148,6 @@ class BagReader:
     @property
     def digest(self) -> str:
         """The sha256 of the messages given so far (topic, log time, bytes)."""
-        self._flush_digest()
         return self._digest.hexdigest()
 
     @property
@@ -210,6 +228,11 @@ class BagReader:
         On the index path a record that is not what the index says raises ``IndexUnusable``
         (nothing wrong is given): read again with ``reader="library"``.
         """
+        for batch in self.raw_batches(topics):
+            yield from batch
+
+    def raw_batches(self, topics: Collection[str]) -> Iterator[list[RawMessage]]:
+        """The messages of ``raw_messages``, a list at a time (a chunk's, or 4096)."""
         if self.path == INDEX:
             yield from self._indexed_raw(topics)
             return
@@ -224,15 +247,16 @@ class BagReader:
             id(c): (c.topic, c.msgtype, getattr(c.ext, "serialization_format", "ros1") == "cdr") for c in connections
         }
         try:
-            for connection, timestamp, raw in reader.messages(connections=connections):
-                self._account(connection.topic, connection.msgtype, timestamp, raw)
-                yield RawMessage(*kinds[id(connection)], timestamp, raw)
+            messages = (RawMessage(*kinds[id(c)], t, raw) for c, t, raw in reader.messages(connections=connections))
+            for batch in _batched(messages, 4096):
+                self._digest.add(batch)
+                yield batch
         except MarsLGPRError:
             raise
         except Exception as exc:
             raise self._fail(exc, "read the bag") from exc
 
-    def _indexed_raw(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def _indexed_raw(self, topics: Collection[str]) -> Iterator[list[RawMessage]]:
         wanted = [pair for topic in topics for pair in self._indexed_by_topic.get(topic, [])]
         if not wanted:
             return
@@ -241,19 +265,21 @@ class BagReader:
         for i, connection in wanted:
             by_file.setdefault(i, {})[connection.id] = connection
 
-        def stream(i: int) -> Iterator[RawMessage]:
+        def batches(i: int) -> Iterator[list[RawMessage]]:
             if i not in by_file:
                 return
-            for cid, timestamp, data in self._indexed[i].messages(list(by_file[i])):
-                c = by_file[i][cid]
-                yield RawMessage(c.topic, c.msgtype, c.cdr, timestamp, data)
+            info = {cid: (c.topic, c.msgtype, c.cdr) for cid, c in by_file[i].items()}
+            for batch in self._indexed[i].batches(list(by_file[i])):
+                yield [RawMessage(*info[cid], t, data) for t, _, _, cid, data in batch]
 
-        paths = [itertools.chain.from_iterable(map(stream, group)) for group in self._groups]
-        merged = paths[0] if len(paths) == 1 else heapq.merge(*paths, key=lambda m: m.log_ns)
+        paths = [itertools.chain.from_iterable(map(batches, group)) for group in self._groups]
+        if len(paths) > 1:  # split ROS1 parts: merged by time, message by message, as rosbags does
+            merged = heapq.merge(*map(itertools.chain.from_iterable, paths), key=lambda m: m.log_ns)
+            paths = [_batched(merged, 4096)]
         try:
-            for message in merged:
-                self._account(message.topic, message.msgtype, message.log_ns, message.data)
-                yield message
+            for batch in paths[0]:
+                self._digest.add(batch)
+                yield batch
         except (MarsLGPRError, IndexUnusable):
             raise
         except OSError as exc:
@@ -276,15 +302,3 @@ class BagReader:
         """Yield ``(topic, log_time_ns, message)`` for the given topics, deserialized."""
         for message in self.raw_messages(topics):
             yield message.topic, message.log_ns, self.decode(message)
-
-    def _account(self, topic: str, msgtype: str, timestamp: int, raw: bytes | memoryview) -> None:
-        """Each message into ``digest``: its topic and type, then its log time and length (int64
-        and uint64, little-endian), then its bytes; hashed a batch at a time, one call instead
-        of thousands."""
-        self._pending.extend((_topic_bytes(topic, msgtype), _FRAME.pack(timestamp, len(raw)), raw))
-        if len(self._pending) >= 12288:
-            self._flush_digest()
-
-    def _flush_digest(self) -> None:
-        self._digest.update(b"".join(self._pending))
-        self._pending.clear()

@@ -24,7 +24,7 @@ from lz4.frame import decompress as lz4_decompress
 from rosbags.rosbag1.reader import normalize as normalize_topic
 from rosbags.typesys.msg import normalize_msgtype
 
-from .indexed import IndexedConnection, IndexUnusable, RandomFile, in_time_order, merged
+from .indexed import IndexedConnection, IndexUnusable, Message, RandomFile, flatten, in_time_order, merged
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -180,6 +180,10 @@ class Ros1IndexReader:
         """``(connection id, log time ns, serialized message)`` of the wanted connections, in
         time order, ties as rosbags breaks them: by the connection's place in ``wanted``, then
         by chunk, then by the message's place in the chunk's index."""
+        return flatten(self.batches(wanted))
+
+    def batches(self, wanted: Sequence[int]) -> Iterator[list[Message]]:
+        """The same messages as ``messages``, as lists of ``indexed.Message``."""
         rank = {cid: i for i, cid in enumerate(dict.fromkeys(wanted))}
         chunks = [(c.start_ns, (i, c)) for i, c in enumerate(self._chunks) if rank.keys() & c.counts.keys()]
         order = sorted(chunks, key=lambda c: c[0])

@@ -168,21 +168,24 @@ def _read_bag(reader: BagReader, topics: TopicMap, allow_partial: bool, progress
     extract = Extract(topics, reader.name)
     pending: dict[str, list[RawMessage]] = {t: [] for t in by_topic}
     read: dict[str, int] = dict.fromkeys(by_topic, 0)
-    done = 0
-    for message in reader.raw_messages(list(by_topic)):
-        read[message.topic] += 1
-        batch = pending[message.topic]
-        batch.append(message)
-        if len(batch) == BATCH:
-            extract.add_batch(by_topic[message.topic], batch, reader)
-            batch.clear()
-        done += 1
-        if done % 5000 == 0:
+    done = reported = 0
+    for messages in reader.raw_batches(list(by_topic)):
+        for message in messages:
+            pending[message.topic].append(message)
+        for topic, batch in pending.items():
+            if len(batch) >= BATCH:
+                extract.add_batch(by_topic[topic], batch, reader)
+                read[topic] += len(batch)
+                pending[topic] = []
+        done += len(messages)
+        if done - reported >= 5000:
+            reported = done
             interrupt.checkpoint()
             if progress is not None:
                 progress(done, total)
     for topic, batch in pending.items():
         extract.add_batch(by_topic[topic], batch, reader)
+        read[topic] += len(batch)
     if progress is not None:
         progress(done, total)
     lost = _check_counts(reader.name, declared, read, by_topic, allow_partial)
