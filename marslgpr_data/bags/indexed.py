@@ -14,7 +14,7 @@ from __future__ import annotations
 import bisect
 import heapq
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -78,6 +78,41 @@ class RandomFile:
 
     def close(self) -> None:
         os.close(self.fd)
+
+
+class IndexReader:
+    """One bag file read through its index: its ``connections``, and their messages in order.
+    A subclass reads the index in ``_open`` and gives a chunk's messages in ``batches``."""
+
+    connections: list[IndexedConnection]
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.file = RandomFile(self.path)
+        try:
+            self._open()
+        except BaseException:
+            self.file.close()
+            raise
+
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self.file.close()
+
+    @property
+    def bytes_read(self) -> int:
+        return self.file.bytes_read
+
+    def batches(self, wanted: Sequence[int]) -> Iterator[list[Message]]:
+        """The messages of the ``wanted`` connections (in this order of preference for ties),
+        in log-time order, as lists of ``Message``."""
+        raise NotImplementedError
+
+    def messages(self, wanted: Sequence[int]) -> Iterator[tuple[int, int, bytes]]:
+        """``(connection id, log time ns, serialized message)`` of ``batches``, one by one."""
+        return flatten(self.batches(wanted))
 
 
 def merged(ranges: Iterable[tuple[int, int]], gap: int = MERGE_GAP) -> Iterator[tuple[int, int, list[int]]]:

@@ -21,8 +21,7 @@ from __future__ import annotations
 import io
 import struct
 import zlib
-from collections.abc import Callable, Collection, Iterator
-from pathlib import Path
+from collections.abc import Callable, Iterator, Sequence
 
 import lz4.frame
 import zstandard
@@ -30,7 +29,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
-from .indexed import IndexedConnection, IndexUnusable, Message, RandomFile, flatten, in_time_order, merged
+from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, merged
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = struct.Struct("<BQQQI")
@@ -54,22 +53,16 @@ def _records_start(chunk: ChunkIndex) -> int:
     return chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode()) + 8
 
 
-class McapIndexReader:
+class McapIndexReader(IndexReader):
     """The channels of one MCAP file, and its wanted messages read through its indexes."""
 
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-        self.file = RandomFile(self.path)
-        try:
-            self._open()
-        except (McapError, struct.error, ValueError, KeyError, EOFError) as exc:
-            self.file.close()
-            raise IndexUnusable(f"the summary cannot be read ({exc})") from None
-        except BaseException:
-            self.file.close()
-            raise
-
     def _open(self) -> None:
+        try:
+            self._read_summary()
+        except (McapError, struct.error, ValueError, KeyError, EOFError) as exc:
+            raise IndexUnusable(f"the summary cannot be read ({exc})") from None
+
+    def _read_summary(self) -> None:
         file = self.file
         if file.size < 2 * MAGIC_SIZE + _FOOTER or file.read(0, MAGIC_SIZE) != MAGIC:
             raise IndexUnusable("not an MCAP file, or cut short")
@@ -125,29 +118,17 @@ class McapIndexReader:
             )
         self._chunks = chunks
 
-    def close(self) -> None:
-        self.file.close()
-
-    @property
-    def bytes_read(self) -> int:
-        return self.file.bytes_read
-
-    def messages(self, wanted: Collection[int]) -> Iterator[tuple[int, int, bytes]]:
-        """``(channel id, log time ns, serialized message)`` of the wanted channels, in log-time
-        order (ties by chunk position and offset, as rosbags orders them)."""
-        return flatten(self.batches(wanted))
-
-    def batches(self, wanted: Collection[int]) -> Iterator[list[Message]]:
-        """The same messages as ``messages``, as lists of ``indexed.Message``."""
-        wanted = set(wanted)
-        chunks = [(c.message_start_time, c) for c in self._chunks if wanted & c.message_index_offsets.keys()]
+    def batches(self, wanted: Sequence[int]) -> Iterator[list[Message]]:
+        """Ties in time as rosbags breaks them: by chunk position, then by record offset."""
+        chosen = set(wanted)
+        chunks = [(c.message_start_time, c) for c in self._chunks if chosen & c.message_index_offsets.keys()]
         order = [c for _, c in sorted(chunks, key=lambda c: c[0])]
         following = {id(order[i]): order[i + 1] for i in range(len(order) - 1)}
-        counted = dict.fromkeys(wanted, 0)
+        counted = dict.fromkeys(chosen, 0)
 
         def read(chunk: ChunkIndex) -> list[tuple[int, int, int, int, bytes]]:
             try:
-                out = self._chunk_messages(chunk, wanted, following.get(id(chunk)))
+                out = self._chunk_messages(chunk, chosen, following.get(id(chunk)))
             except IndexUnusable:
                 raise
             except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
@@ -158,7 +139,7 @@ class McapIndexReader:
             return out
 
         yield from in_time_order(chunks, read)
-        declared = {c.id: c.count for c in self.connections if c.id in wanted}
+        declared = {c.id: c.count for c in self.connections if c.id in chosen}
         if counted != declared:
             raise IndexUnusable("the message indexes do not hold as many messages as the statistics declare")
 

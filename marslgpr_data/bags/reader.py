@@ -35,7 +35,7 @@ from rosbags.interfaces import Connection
 from rosbags.typesys.store import Typestore
 
 from ..errors import DataError, MarsLGPRError, ParameterError
-from .indexed import IndexedConnection, IndexUnusable, typestore_of
+from .indexed import IndexedConnection, IndexReader, IndexUnusable, typestore_of
 from .mcap_index import McapIndexReader
 from .ros1_index import Ros1IndexReader
 
@@ -127,7 +127,7 @@ class BagReader:
         self.path = LIBRARY
         """Which path reads the bag: ``index``, or ``library`` (with why, when ``auto`` fell back)."""
         self._reader: AnyReader | None = None
-        self._indexed: list[Ros1IndexReader | McapIndexReader] = []
+        self._indexed: list[IndexReader] = []
         self._groups: list[list[int]] = []
         """The index readers of each path: split ROS1 parts are merged by time, as rosbags does;
         the files of one rosbag2 directory are read one after another."""

@@ -18,13 +18,12 @@ import struct
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
-from pathlib import Path
 
 from lz4.frame import decompress as lz4_decompress
 from rosbags.rosbag1.reader import normalize as normalize_topic
 from rosbags.typesys.msg import normalize_msgtype
 
-from .indexed import IndexedConnection, IndexUnusable, Message, RandomFile, flatten, in_time_order, merged
+from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, merged
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -101,17 +100,8 @@ class _ChunkInfo:
     counts: dict[int, int]
 
 
-class Ros1IndexReader:
+class Ros1IndexReader(IndexReader):
     """The connections of one ROS1 bag, and its wanted messages read through its index."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-        self.file = RandomFile(self.path)
-        try:
-            self._open()
-        except BaseException:
-            self.file.close()
-            raise
 
     def _open(self) -> None:
         start = self.file.read(0, min(self.file.size, 8192))  # the header record is padded to 4 KiB
@@ -169,21 +159,9 @@ class Ros1IndexReader:
         ]
         self._chunks = chunks
 
-    def close(self) -> None:
-        self.file.close()
-
-    @property
-    def bytes_read(self) -> int:
-        return self.file.bytes_read
-
-    def messages(self, wanted: Sequence[int]) -> Iterator[tuple[int, int, bytes]]:
-        """``(connection id, log time ns, serialized message)`` of the wanted connections, in
-        time order, ties as rosbags breaks them: by the connection's place in ``wanted``, then
-        by chunk, then by the message's place in the chunk's index."""
-        return flatten(self.batches(wanted))
-
     def batches(self, wanted: Sequence[int]) -> Iterator[list[Message]]:
-        """The same messages as ``messages``, as lists of ``indexed.Message``."""
+        """Ties in time as rosbags breaks them: by the connection's place in ``wanted``, then by
+        chunk, then by the message's place in the chunk's index."""
         rank = {cid: i for i, cid in enumerate(dict.fromkeys(wanted))}
         chunks = [(c.start_ns, (i, c)) for i, c in enumerate(self._chunks) if rank.keys() & c.counts.keys()]
         order = sorted(chunks, key=lambda c: c[0])
