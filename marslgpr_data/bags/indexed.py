@@ -14,6 +14,7 @@ from __future__ import annotations
 import bisect
 import heapq
 import os
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -55,6 +56,8 @@ class RandomFile:
         self.fd = os.open(path, os.O_RDONLY)
         self.size = os.fstat(self.fd).st_size
         self.bytes_read = 0
+        self._count = threading.Lock()
+        self._sequential = False
         if hasattr(os, "posix_fadvise"):
             os.posix_fadvise(self.fd, 0, 0, os.POSIX_FADV_RANDOM)
 
@@ -68,8 +71,15 @@ class RandomFile:
             if not more:
                 raise IndexUnusable(f"the file ended while reading {size} bytes at {offset}")
             data += more
-        self.bytes_read += size
+        with self._count:  # read from worker threads too (mcap_index)
+            self.bytes_read += size
         return data
+
+    def read_through(self) -> None:
+        """The file will be read nearly whole (its chunks are compressed): let the kernel read ahead."""
+        if hasattr(os, "posix_fadvise") and not self._sequential:
+            os.posix_fadvise(self.fd, 0, 0, os.POSIX_FADV_SEQUENTIAL)
+            self._sequential = True
 
     def will_need(self, offset: int, size: int) -> None:
         """Ask the kernel to start reading a range now (a chunk to be read whole next)."""

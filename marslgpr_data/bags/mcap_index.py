@@ -22,6 +22,7 @@ import io
 import struct
 import zlib
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import lz4.frame
 import zstandard
@@ -40,11 +41,27 @@ OP_MESSAGE_INDEX = 0x07
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 """Message record: opcode, length, channel id, sequence, log time, publish time."""
 _INDEX_HEAD = struct.Struct("<BQHI")
-DECOMPRESSORS: dict[str, Callable[[bytes, int], bytes]] = {
-    "": lambda data, _: data,
-    "zstd": lambda data, size: zstandard.ZstdDecompressor().decompress(data, max_output_size=size),
-    "lz4": lambda data, _: lz4.frame.decompress(data),
-}
+AHEAD = 2
+"""Compressed chunks read and decompressed ahead, on as many threads: this machine's two cores."""
+
+
+def _zstd_into(data: memoryview, out: memoryview) -> int:
+    """Decompress a zstd frame into ``out``; the bytes written (one past ``out`` means too many)."""
+    with zstandard.ZstdDecompressor().stream_reader(data) as reader:  # one each: a thread each
+        got = 0
+        while got < len(out) and (n := reader.readinto(out[got:])):
+            got += n
+        return got + bool(reader.read(1))
+
+
+def _lz4_into(data: memoryview, out: memoryview) -> int:
+    records = lz4.frame.decompress(data)
+    out[: min(len(out), len(records))] = records[: len(out)]
+    return len(records)
+
+
+DECOMPRESSORS: dict[str, Callable[[memoryview, memoryview], int]] = {"zstd": _zstd_into, "lz4": _lz4_into}
+"""How each chunk compression MCAP allows is decompressed into a buffer: the bytes it made."""
 
 
 def _records_start(chunk: ChunkIndex) -> int:
@@ -119,44 +136,77 @@ class McapIndexReader(IndexReader):
         self._chunks = chunks
 
     def batches(self, wanted: Sequence[int]) -> Iterator[list[Message]]:
-        """Ties in time as rosbags breaks them: by chunk position, then by record offset."""
+        """Ties in time as rosbags breaks them: by chunk position, then by record offset.
+
+        Compressed chunks are read, decompressed and checked against their CRC ``AHEAD`` at a
+        time on worker threads (zstd, lz4 and crc32 release the GIL) while the messages of the
+        one before are taken out: on two cores the decompression is most of the time.
+        """
         chosen = set(wanted)
         chunks = [(c.message_start_time, c) for c in self._chunks if chosen & c.message_index_offsets.keys()]
-        order = [c for _, c in sorted(chunks, key=lambda c: c[0])]
-        following = {id(order[i]): order[i + 1] for i in range(len(order) - 1)}
+        order = [c for _, c in sorted(chunks, key=lambda c: c[0])]  # as in_time_order reads them
+        place = {id(c): i for i, c in enumerate(order)}
         counted = dict.fromkeys(chosen, 0)
+        pool = ThreadPoolExecutor(max_workers=AHEAD, thread_name_prefix="mcap-unpack")
+        ahead: dict[int, tuple[Future[memoryview], bytearray]] = {}
+        # Buffers the chunks decompress into, used again and again: a new chunk-sized buffer
+        # each time costs its pages' faults, about as much as decompressing.
+        size = max((c.uncompressed_size for c in order if c.compression), default=0)
+        free = [bytearray(size) for _ in range(AHEAD + 1)] if size else []
 
-        def read(chunk: ChunkIndex) -> list[tuple[int, int, int, int, bytes]]:
+        def read(chunk: ChunkIndex) -> list[Message]:
+            i = place[id(chunk)]
+            for j in range(i, min(i + AHEAD + 1, len(order))):
+                if order[j].compression and j not in ahead:
+                    buffer = free.pop()  # at most AHEAD + 1 are out: one is always free
+                    ahead[j] = (pool.submit(self._unpack, order[j], buffer), buffer)
+            job = ahead.pop(i, None)
             try:
-                out = self._chunk_messages(chunk, chosen, following.get(id(chunk)))
+                records = job[0].result() if job is not None else None
+                out = self._chunk_messages(chunk, chosen, records)
             except IndexUnusable:
                 raise
             except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
                 why = f"{type(exc).__name__}: {exc}"
                 raise IndexUnusable(f"the chunk at {chunk.chunk_start_offset} cannot be read ({why})") from None
+            finally:
+                if job is not None:
+                    free.append(job[1])
             for message in out:
                 counted[message[3]] += 1
             return out
 
-        yield from in_time_order(chunks, read)
+        try:
+            yield from in_time_order(chunks, read)
+        finally:  # an error, or a reader that stops early: no thread goes on reading
+            pool.shutdown(wait=True, cancel_futures=True)
         declared = {c.id: c.count for c in self.connections if c.id in chosen}
         if counted != declared:
             raise IndexUnusable("the message indexes do not hold as many messages as the statistics declare")
 
-    def _chunk_messages(
-        self, chunk: ChunkIndex, wanted: set[int], following: ChunkIndex | None
-    ) -> list[tuple[int, int, int, int, bytes]]:
+    def _unpack(self, chunk: ChunkIndex, buffer: bytearray) -> memoryview:
+        """A compressed chunk's records, decompressed into ``buffer``: read whole, checked
+        against its size and CRC."""
         if chunk.compression not in DECOMPRESSORS:
-            raise IndexUnusable(
-                f"a chunk is compressed with {chunk.compression!r}, which the fast reader does not know"
-            )
+            raise IndexUnusable(f"a chunk is compressed with {chunk.compression!r}, unknown to the fast reader")
+        self.file.read_through()
+        block = self.file.read(chunk.chunk_start_offset, chunk.chunk_length)
+        at = _records_start(chunk) - chunk.chunk_start_offset
+        stored = memoryview(block)[at : at + chunk.compressed_size]
+        records = memoryview(buffer)[: chunk.uncompressed_size]
+        got = DECOMPRESSORS[chunk.compression](stored, records)
+        (crc,) = struct.unpack_from("<I", block, 1 + 8 + 8 + 8 + 8)  # after opcode, length, times, size
+        if got != chunk.uncompressed_size or (crc and zlib.crc32(records) != crc):
+            raise IndexUnusable("a compressed chunk fails its size or CRC check")
+        return records
+
+    def _chunk_messages(self, chunk: ChunkIndex, wanted: set[int], records: memoryview | None) -> list[Message]:
+        """The wanted messages of ``chunk``, from its ``records`` (``_unpack``'s, for a compressed
+        chunk) or, uncompressed, read through its message indexes."""
+        if chunk.compression and records is None:
+            raise IndexUnusable("a compressed chunk was not decompressed")
         index_start = chunk.chunk_start_offset + chunk.chunk_length
-        compressed = chunk.compression != ""
-        if compressed:  # the chunk and its message indexes, which follow it, in one read
-            block = self.file.read(chunk.chunk_start_offset, chunk.chunk_length + chunk.message_index_length)
-            indexes = memoryview(block)[chunk.chunk_length :]
-        else:
-            indexes = memoryview(self.file.read(index_start, chunk.message_index_length))
+        indexes = memoryview(self.file.read(index_start, chunk.message_index_length))
         entries = _index_entries(indexes, index_start, chunk)
         if any(offset >= chunk.uncompressed_size for _, _, offset in entries):
             raise IndexUnusable("a message index points past its chunk's end")
@@ -165,18 +215,7 @@ class McapIndexReader(IndexReader):
         mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
         start = _records_start(chunk)
         buffers: dict[int, tuple[bytes | memoryview, int]] = {}
-        if compressed:
-            if following is not None and following.compression:  # read ahead while decompressing
-                self.file.will_need(following.chunk_start_offset, following.chunk_length)
-            at = start - chunk.chunk_start_offset
-            records = DECOMPRESSORS[chunk.compression](
-                bytes(block[at : at + chunk.compressed_size]), chunk.uncompressed_size
-            )
-            crc_at = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 - chunk.chunk_start_offset
-            (crc,) = struct.unpack_from("<I", block, crc_at)
-            if len(records) != chunk.uncompressed_size or (crc and zlib.crc32(records) != crc):
-                raise IndexUnusable("a compressed chunk fails its size or CRC check")
-            self._last_chunk = records  # see ros1_index: freeing it first costs page faults
+        if records is not None:
             buffers = {o: (records, 0) for _, _, o in mine}
         else:
             ranges = [(start + o, start + extent[o]) for _, _, o in mine]

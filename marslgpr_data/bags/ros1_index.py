@@ -200,6 +200,7 @@ class Ros1IndexReader(IndexReader):
         if compression == "none":
             entries = _index_entries(chunk, self.file.read(data_end, index_size))
         else:  # the chunk and its index records, which follow it, in one read
+            self.file.read_through()
             block = self.file.read(data_start, stored + index_size)
             entries = _index_entries(chunk, memoryview(block)[stored:])
         if compression == "none" and stored != uncompressed:
