@@ -391,3 +391,21 @@ def test_the_read_digest_does_not_depend_on_where_batches_end(messages: list, cu
         other = ReadDigest()
         other.add([raw[0]._replace(log_ns=raw[0].log_ns + 1), *raw[1:]])
         assert other.hexdigest() != whole.hexdigest()
+
+
+def test_the_files_of_a_rosbag2_directory_come_from_its_metadata() -> None:
+    from marslgpr_data.bags.reader import _listed_files
+
+    metadata = """rosbag2_bagfile_information:
+  version: 9
+  relative_file_paths:
+  - seq_0.mcap
+  # split by size
+  - 'seq_1.mcap'  # the second
+  starting_time:
+    nanoseconds_since_epoch: 1
+  files:
+  - path: seq_0.mcap
+"""
+    assert _listed_files(metadata) == ["seq_0.mcap", "seq_1.mcap"]
+    assert _listed_files("rosbag2_bagfile_information:\n  relative_file_paths: [a.mcap]\n") == []

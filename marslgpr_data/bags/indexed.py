@@ -48,8 +48,9 @@ class IndexedConnection:
 
 
 class RandomFile:
-    """A file read only by ``pread``, with the kernel's read-ahead off: what is read is what
-    was asked for. Counts the bytes it read."""
+    """A file read only by ``pread``, with the kernel's read-ahead off (``POSIX_FADV_RANDOM``):
+    what is read is what was asked for, until ``read_through`` says the file will be read nearly
+    whole. Counts the bytes it read."""
 
     def __init__(self, path: Path) -> None:
         self.path = path

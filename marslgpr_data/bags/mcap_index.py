@@ -37,6 +37,7 @@ _FOOTER_RECORD = struct.Struct("<BQQQI")
 """Footer record: opcode, length, summary start, summary offset start, summary CRC."""
 _FOOTER = _FOOTER_RECORD.size
 OP_MESSAGE = 0x05
+OP_CHUNK = 0x06
 OP_MESSAGE_INDEX = 0x07
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 """Message record: opcode, length, channel id, sequence, log time, publish time."""
@@ -152,7 +153,7 @@ class McapIndexReader(IndexReader):
         # Buffers the chunks decompress into, used again and again: a new chunk-sized buffer
         # each time costs its pages' faults, about as much as decompressing.
         size = max((c.uncompressed_size for c in order if c.compression), default=0)
-        free = [bytearray(size) for _ in range(AHEAD + 1)] if size else []
+        free = [bytearray(size) for _ in range(AHEAD + 1)]
 
         def read(chunk: ChunkIndex) -> list[Message]:
             i = place[id(chunk)]
@@ -191,6 +192,8 @@ class McapIndexReader(IndexReader):
             raise IndexUnusable(f"a chunk is compressed with {chunk.compression!r}, unknown to the fast reader")
         self.file.read_through()
         block = self.file.read(chunk.chunk_start_offset, chunk.chunk_length)
+        if block[0] != OP_CHUNK or int.from_bytes(block[1:9], "little") != chunk.chunk_length - 9:
+            raise IndexUnusable("no chunk where the summary says one starts")
         at = _records_start(chunk) - chunk.chunk_start_offset
         stored = memoryview(block)[at : at + chunk.compressed_size]
         records = memoryview(buffer)[: chunk.uncompressed_size]

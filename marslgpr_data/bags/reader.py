@@ -106,12 +106,27 @@ def _indexed_files(path: Path) -> list[Path]:
         raise IndexUnusable("SQLite storage: its query reads only the wanted topics")
     if re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
         raise IndexUnusable("the bag's files or messages are compressed one by one, not its chunks")
-    listed = re.search(r"relative_file_paths:\s*\n((?:\s*-\s*.+\n?)+)", text)
-    names = [line.split("-", 1)[1].strip().strip("'\"") for line in listed.group(1).splitlines()] if listed else []
-    files = [path / name for name in names]
+    files = [path / name for name in _listed_files(text)]
     if not files or not all(f.suffix == ".mcap" and f.is_file() for f in files):
         raise IndexUnusable("metadata.yaml lists no MCAP file of the bag that is there")
     return files  # in the order the bag lists them: rosbag2 reads them one after another
+
+
+def _listed_files(metadata: str) -> list[str]:
+    """The ``relative_file_paths`` of a rosbag2 ``metadata.yaml``: the list items under the key
+    (comments and blank lines skipped), up to the next key. A list in flow style (``[a, b]``)
+    gives none, and the library reads the bag."""
+    lines = metadata.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.strip() == "relative_file_paths:"), None)
+    names: list[str] = []
+    for line in lines[start + 1 :] if start is not None else []:
+        item = line.strip()
+        if not item or item.startswith("#"):
+            continue
+        if not item.startswith("- "):
+            break
+        names.append(item[2:].split(" #", 1)[0].strip().strip("'\""))
+    return names
 
 
 class BagReader:

@@ -69,9 +69,10 @@ class RosSource:
         An index given up mid-read is read again by the library, as ``read`` does; a bag whose
         topics no longer fit the description is a ``DataError``."""
         try:
-            return self._digest_of(topics, "auto")
-        except IndexUnusable:
-            return self._digest_of(topics, LIBRARY)
+            try:
+                return self._digest_of(topics, "auto")
+            except IndexUnusable:
+                return self._digest_of(topics, LIBRARY)
         except ConfigError as exc:
             raise DataError(str(exc)) from None
 
