@@ -409,3 +409,23 @@ def test_the_files_of_a_rosbag2_directory_come_from_its_metadata() -> None:
 """
     assert _listed_files(metadata) == ["seq_0.mcap", "seq_1.mcap"]
     assert _listed_files("rosbag2_bagfile_information:\n  relative_file_paths: [a.mcap]\n") == []
+
+
+def test_index_records_in_another_writers_field_order_are_parsed() -> None:
+    """rosbags writes op, ver, conn, count (read by the fast path); ROS's C++ writer sorts the
+    fields by name (conn, count, op, ver), which the generic parser reads the same."""
+    from marslgpr_data.bags.ros1_index import _ChunkInfo, _index_entries
+
+    def field(name: str, value: bytes) -> bytes:
+        return struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
+
+    entries = struct.pack("<III", 5, 6, 100) + struct.pack("<III", 5, 7, 200)
+    u32 = lambda v: struct.pack("<I", v)  # noqa: E731
+    orders = [("op", "ver", "conn", "count"), ("conn", "count", "op", "ver")]
+    values = {"op": b"\x04", "ver": u32(1), "conn": u32(3), "count": u32(2)}
+    parsed = []
+    for order in orders:
+        header = b"".join(field(name, values[name]) for name in order)
+        block = struct.pack("<I", len(header)) + header + struct.pack("<I", len(entries)) + entries
+        parsed.append(_index_entries(_ChunkInfo(0, 0, {3: 2}), block))
+    assert parsed[0] == parsed[1] == [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]

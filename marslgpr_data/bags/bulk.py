@@ -141,9 +141,9 @@ class _Walker:
             raise _NotFixed
 
 
-def layout(store: Typestore, msgtype: str, data: bytes, cdr: bool) -> Layout | None:
+def layout(store: Typestore, msgtype: str, data: bytes | memoryview, cdr: bool) -> Layout | None:
     """The layout of ``data``, one serialized ``msgtype``; None if it does not parse as one."""
-    walker = _Walker(store, data, cdr)
+    walker = _Walker(store, bytes(data), cdr)
     try:
         walker.message(msgtype, "")
     except _NotFixed:
@@ -173,7 +173,9 @@ class Group:
         return path in self.layout.leaves
 
 
-def groups(store: Typestore, msgtype: str, messages: Sequence[bytes], cdr: bool) -> tuple[list[Group], list[int]]:
+def groups(
+    store: Typestore, msgtype: str, messages: Sequence[bytes | memoryview], cdr: bool
+) -> tuple[list[Group], list[int]]:
     """``messages`` split into groups of one fixed layout each, and the indexes of those left
     over (a layout of their own that appears once, or no layout: the generic path's)."""
     by_size: dict[int, list[int]] = {}

@@ -247,10 +247,17 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
     entries: list[tuple[int, int, int]] = []
     pos = 0
     for _ in chunk.counts:
-        fields, start, end = _record(block, pos)
-        if fields.get("op") != bytes([OP_INDEX_DATA]) or _u32(fields, "ver") != 1:
-            raise IndexUnusable("a chunk's index records are damaged")
-        cid, count = _u32(fields, "conn"), _u32(fields, "count")
+        if block[pos : pos + 33] == _INDEX_HEAD and block[pos + 37 : pos + 47] == _COUNT_FIELD:
+            (cid,), (count,) = _U32.unpack_from(block, pos + 33), _U32.unpack_from(block, pos + 47)
+            start = pos + 55  # rosbags' 47-byte header (op, ver, conn, count) and the data length
+            end = start + _U32.unpack_from(block, pos + 51)[0]
+            if end > len(block):
+                raise IndexUnusable("a chunk's index records are cut short")
+        else:  # another writer's order of the fields: parsed
+            fields, start, end = _record(block, pos)
+            if fields.get("op") != bytes([OP_INDEX_DATA]) or _u32(fields, "ver") != 1:
+                raise IndexUnusable("a chunk's index records are damaged")
+            cid, count = _u32(fields, "conn"), _u32(fields, "count")
         if chunk.counts.get(cid) != count or end - start != 12 * count:
             raise IndexUnusable("a chunk's index records disagree with the bag's index")
         for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end]):
@@ -259,6 +266,8 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
     return entries
 
 
+_INDEX_HEAD = b"\x2f\x00\x00\x00\x04\x00\x00\x00op=\x04\x08\x00\x00\x00ver=\x01\x00\x00\x00\x09\x00\x00\x00conn="
+_COUNT_FIELD = b"\x0a\x00\x00\x00count="
 _TIME_FIELD = b"\x0d\x00\x00\x00time="
 _TIME = struct.Struct("<II")
 
