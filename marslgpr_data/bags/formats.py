@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from enum import StrEnum
 from pathlib import Path
 
@@ -24,6 +25,13 @@ class BagFormat(StrEnum):
         if self is BagFormat.ROS1:
             return sequence_dir / self.value / f"{sequence}.bag"
         return sequence_dir / self.value / sequence
+
+
+def ros2_storage(metadata: str) -> BagFormat:
+    """The storage of a ROS2 bag directory, from the text of its ``metadata.yaml``: MCAP when its
+    ``storage_identifier`` says so, else SQLite."""
+    mcap = re.search(r"storage_identifier:\s*['\"]?mcap", metadata)
+    return BagFormat.ROS2_MCAP if mcap else BagFormat.ROS2_SQLITE
 
 
 MCAP_FILE = "mcap"

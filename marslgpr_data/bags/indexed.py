@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+import itertools
 import os
 import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -143,6 +144,24 @@ def merged(ranges: Iterable[tuple[int, int]], gap: int = MERGE_GAP) -> Iterator[
         start, stop, current = lo, hi, [i]
     if current:
         yield start, stop, current
+
+
+def read_records(
+    file: RandomFile, start: int, size: int, offsets: Iterable[int], wanted: Sequence[int]
+) -> dict[int, tuple[bytes, int]]:
+    """The wanted records of an uncompressed chunk whose records begin at ``start`` in ``file``
+    and span ``size`` bytes. A record runs to where the next of ``offsets`` (every record's,
+    from the chunk's index) begins; records less than ``MERGE_GAP`` apart are read at once.
+    Maps each ``wanted`` offset to (the bytes read, the offset in the chunk where they begin)."""
+    ends = sorted({*offsets, size})
+    extent = dict(itertools.pairwise(ends))
+    ranges = [(start + o, start + extent[o]) for o in wanted]
+    buffers: dict[int, tuple[bytes, int]] = {}
+    for lo, hi, covered in merged(ranges):
+        data = file.read(lo, hi - lo)
+        for i in covered:
+            buffers[wanted[i]] = (data, lo - start)
+    return buffers
 
 
 Chunk = TypeVar("Chunk")

@@ -30,7 +30,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
-from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, merged
+from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, read_records
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = struct.Struct("<BQQQI")
@@ -213,19 +213,14 @@ class McapIndexReader(IndexReader):
         entries = _index_entries(indexes, index_start, chunk)
         if any(offset >= chunk.uncompressed_size for _, _, offset in entries):
             raise IndexUnusable("a message index points past its chunk's end")
-        offsets = sorted({offset for _, _, offset in entries} | {chunk.uncompressed_size})
-        extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
         mine = [(t, cid, offset) for cid, t, offset in entries if cid in wanted]
-        start = _records_start(chunk)
-        buffers: dict[int, tuple[bytes | memoryview, int]] = {}
+        buffers: dict[int, tuple[bytes | memoryview, int]]
         if records is not None:
             buffers = {o: (records, 0) for _, _, o in mine}
         else:
-            ranges = [(start + o, start + extent[o]) for _, _, o in mine]
-            for lo, hi, covered in merged(ranges):
-                data = self.file.read(lo, hi - lo)
-                for i in covered:
-                    buffers[mine[i][2]] = (data, lo - start)
+            offsets = (offset for _, _, offset in entries)
+            start, size = _records_start(chunk), chunk.uncompressed_size
+            buffers = read_records(self.file, start, size, offsets, [o for _, _, o in mine])
         out = []
         for t, cid, offset in mine:
             buffer, base = buffers[offset]

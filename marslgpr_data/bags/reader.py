@@ -13,8 +13,8 @@ mid-read (``IndexUnusable``), and the caller then reads again with ``reader="lib
 Types come from the definitions embedded in the bag, so custom messages such as
 ``husky_gpr/GPRTrace`` deserialize without their package. Every failure to read becomes a
 ``DataError`` naming the file and saying what to do; a reader never yields half a message.
-``digest`` is the sha256 of every message given (topic, log time and bytes, in order): what
-the conversion read of the bag, the same by either path.
+``digest`` (a ``ReadDigest``) identifies every message given: what the conversion read of the
+bag, the same by either path.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from rosbags.interfaces import Connection
 from rosbags.typesys.store import Typestore
 
 from ..errors import DataError, MarsLGPRError, ParameterError
+from .formats import BagFormat, ros2_storage
 from .indexed import IndexedConnection, IndexReader, IndexUnusable, typestore_of
 from .mcap_index import McapIndexReader
 from .ros1_index import Ros1IndexReader
@@ -102,7 +103,7 @@ def _indexed_files(path: Path) -> list[Path]:
         raise IndexUnusable(f"no index reader for {path.suffix} files")
     metadata = path / "metadata.yaml"
     text = metadata.read_text(encoding="utf-8", errors="replace") if metadata.is_file() else ""
-    if not re.search(r"storage_identifier:\s*['\"]?mcap", text):
+    if ros2_storage(text) is not BagFormat.ROS2_MCAP:
         raise IndexUnusable("SQLite storage: its query reads only the wanted topics")
     if re.search(r"compression_mode:\s*['\"]?(file|message)", text, re.IGNORECASE):
         raise IndexUnusable("the bag's files or messages are compressed one by one, not its chunks")
@@ -162,7 +163,7 @@ class BagReader:
 
     @property
     def digest(self) -> str:
-        """The sha256 of the messages given so far (topic, log time, bytes)."""
+        """The ``ReadDigest`` of the messages given so far."""
         return self._digest.hexdigest()
 
     @property

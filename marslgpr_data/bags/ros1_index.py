@@ -23,7 +23,7 @@ from lz4.frame import decompress as lz4_decompress
 from rosbags.rosbag1.reader import normalize as normalize_topic
 from rosbags.typesys.msg import normalize_msgtype
 
-from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, merged
+from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, read_records
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -207,16 +207,10 @@ class Ros1IndexReader(IndexReader):
             raise IndexUnusable("an uncompressed chunk's size fields disagree")
         if any(offset >= uncompressed for _, _, offset in entries):
             raise IndexUnusable("a chunk's index points past the chunk's end")
-        offsets = sorted({offset for _, _, offset in entries} | {uncompressed})
-        extent = {offsets[i]: offsets[i + 1] for i in range(len(offsets) - 1)}
         mine = [(t, cid, offset, i) for i, (cid, t, offset) in enumerate(entries) if cid in rank]
         if compression == "none":
-            ranges = [(data_start + o, data_start + extent[o]) for _, _, o, _ in mine]
-            buffers: dict[int, tuple[bytes, int]] = {}
-            for lo, hi, covered in merged(ranges):
-                data = self.file.read(lo, hi - lo)
-                for i in covered:
-                    buffers[mine[i][2]] = (data, lo - data_start)
+            offsets = (offset for _, _, offset in entries)
+            buffers = read_records(self.file, data_start, uncompressed, offsets, [o for _, _, o, _ in mine])
         else:
             if following is not None:  # read ahead the next chunk (about this one's size) while decompressing
                 self.file.will_need(following.position, data_end + index_size - chunk.position)

@@ -17,7 +17,7 @@ from ..bags import bulk
 from ..bags.reader import BagReader, RawMessage
 from ..errors import ConfigError, DataError
 from ..topics import TopicMap
-from .raw import Rows
+from .raw import IMU_COLUMNS, ODOM_COLUMNS, POSE_COLUMNS, Rows
 from .timeline import header_seconds
 
 IMU_FIELDS = tuple(
@@ -59,14 +59,8 @@ class Extract:
             generic = list(rest)
             for group in groups:
                 got = self._bulk(role, group, log_ns[group.indexes])
-                if got is not None:  # the first message decoded both ways: a layout read wrong shows
-                    first_i = int(group.indexes[0])
-                    if first_i not in decoded:
-                        decoded[first_i] = reader.decode(messages[first_i])
-                    stamp, row = self._one(role, messages[first_i].log_ns, decoded[first_i])
-                    one, many = np.asarray(row), np.asarray(got[1][0])
-                    if stamp != got[0][0] or not np.array_equal(one, many, equal_nan=one.dtype.kind == "f"):
-                        got = None
+                if got is not None and not self._agrees(role, got, messages, int(group.indexes[0]), decoded, reader):
+                    got = None
                 if got is None:
                     generic.extend(int(i) for i in group.indexes)
                     continue
@@ -87,11 +81,28 @@ class Extract:
             else:
                 self.values[role].extend(rows)
 
+    def _agrees(
+        self,
+        role: str,
+        got: tuple[np.ndarray, Sequence[Any]],
+        messages: Sequence[RawMessage],
+        first: int,
+        decoded: dict[int, Any],
+        reader: BagReader,
+    ) -> bool:
+        """Whether a group's first message, decoded by the typestore, gives the stamp and row the
+        bulk path gave it: a layout read wrong shows there. ``decoded`` keeps what was decoded."""
+        if first not in decoded:
+            decoded[first] = reader.decode(messages[first])
+        stamp, row = self._one(role, messages[first].log_ns, decoded[first])
+        one, many = np.asarray(row), np.asarray(got[1][0])
+        return stamp == got[0][0] and np.array_equal(one, many, equal_nan=one.dtype.kind == "f")
+
     def _width(self, role: str) -> int:
         if role == "wheels":
             assert self.topics.wheels is not None
             return len(self.topics.wheels.columns)
-        return {"imu": len(IMU_FIELDS), "odom": len(ODOM_FIELDS), "reference": 7}[role]
+        return {"imu": len(IMU_COLUMNS), "odom": len(ODOM_COLUMNS), "reference": len(POSE_COLUMNS)}[role]
 
     def rows(self, role: str, width: int) -> Rows:
         """The role's rows, in the order of its messages (not yet sorted by stamp)."""
@@ -226,7 +237,7 @@ class Extract:
         if leaf is None or leaf.count != len(names) or leaf.dtype.kind != "f":
             return None
         position = group.column("position").reshape(len(group.indexes), leaf.count).astype(np.float64)
-        return list(position[:, self._joints(names)])
+        return position[:, self._joints(names)]
 
 
 def _table(group: bulk.Group, fields: Sequence[str]) -> np.ndarray | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..bags.formats import FILE_SUFFIXES, FORMAT_PREFERENCE, MCAP_FILE, BagFormat
+from ..bags.formats import FORMAT_PREFERENCE, MCAP_FILE, BagFormat
 from ..errors import ConfigError, DataError
 from ..h5.attributes import Provenance, Reread
 from ..topics import TopicMap, parse_topics
@@ -30,8 +30,7 @@ def recorded_rereader(provenance: Provenance, where: Path) -> Reread | None:
     (for ``validate``); None when the file records no read digest or its bag is gone."""
     if provenance.read_digest is None or provenance.source_format not in FORMAT_PREFERENCE:
         return None
-    files = [s.location(provenance.source_root) for s in provenance.sources]
-    storage = [f for f in files if f.suffix in FILE_SUFFIXES]
+    storage = [s.location(provenance.source_root) for s in provenance.sources if s.partial]
     if not storage or not all(f.exists() for f in storage):
         return None
     one_file_each = provenance.source_format in (BagFormat.ROS1, MCAP_FILE)

@@ -34,7 +34,7 @@ class ConvertJob:
     """Hash every byte of every source, a bag's images included, and read the bag by the
     library's path, which checks each chunk's CRC where the format has one. Without it a bag is
     read through its index where it can be, and identified by its size, time, the digest of the
-    records read and the sha256 ``download`` verified (see ``sequence.identify_sources``)."""
+    records read and the sha256 ``download`` verified (see ``sequence._SourceHasher``)."""
     allow_partial: bool = False
     """Convert what can be read of a damaged bag (messages lost are recorded as warnings)."""
     reader: str = "auto"

@@ -79,9 +79,8 @@ class RosSource:
     def _digest_of(self, topics: TopicMap, reader: str) -> str:
         with BagReader(list(self.paths), reader) as bag:
             by_topic, _ = _roles_by_topic(bag, topics)
-            for i, _ in enumerate(bag.raw_messages(list(by_topic))):
-                if i % 5000 == 0:
-                    interrupt.checkpoint()
+            for _ in bag.raw_batches(list(by_topic)):
+                interrupt.checkpoint()
             return bag.digest
 
     def _pose_file_rows(self, topics: TopicMap, source: str) -> Rows:

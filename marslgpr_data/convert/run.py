@@ -21,7 +21,6 @@ from typing import Any
 from .. import interrupt
 from ..atomic import directory_lock, partial_path, remove_orphans
 from ..bags.formats import SOURCE_PREFERENCE
-from ..bags.indexed import IndexUnusable
 from ..bags.reader import READERS
 from ..catalogue import Catalogue
 from ..errors import DataError, MarsLGPRError, ParameterError, UnreachableError, UsageError
@@ -59,8 +58,6 @@ def stale_reasons(job: ConvertJob) -> list[str]:
         return [f"the output cannot be read ({exc})"]
     except OSError as exc:
         return [f"a source cannot be read ({exc.strerror or exc})"]
-    except IndexUnusable:
-        return ["the bag's index can no longer be read"]
     if changed:
         return [f"{', '.join(changed)} changed since it was converted"]
     # The file was fully verified before its .sha256 was written: the same bytes are still valid.

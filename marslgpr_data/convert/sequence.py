@@ -31,7 +31,7 @@ class _SourceHasher:
 
     Every file with ``checksums``; without, only the files read whole anyway (a pose file, a
     rosbag2 ``metadata.yaml``, CSV files), while a bag's storage file gets the sha256
-    ``download`` verified for it, if any, at no cost (``identify_sources``). Leaving the block
+    ``download`` verified for it, if any, at no cost (``catalogue.verified``). Leaving the block
     early (an error, Ctrl-C) stops the hashing within one block instead of waiting for the rest
     of a bag that may be gigabytes of images.
     """

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..bags.cmu_gpr import CMU_GPR_FILES, find_cmu_gpr
-from ..bags.formats import CMU_GPR, CMU_GPR_ZIP, FILE_SUFFIXES, FORMAT_PREFERENCE, SOURCE_PREFERENCE, BagFormat
+from ..bags.formats import CMU_GPR, CMU_GPR_ZIP, FILE_SUFFIXES, FORMAT_PREFERENCE, SOURCE_PREFERENCE, ros2_storage
 from ..errors import DataError, UsageError
 from ..topics import TopicMap
 from .cmu import CmuGprSource
@@ -65,9 +65,7 @@ class FoundSequence:
 
 
 def _ros2_format(bag_dir: Path) -> str:
-    text = (bag_dir / "metadata.yaml").read_text(encoding="utf-8", errors="replace")
-    mcap = re.search(r"storage_identifier:\s*['\"]?mcap", text)
-    return BagFormat.ROS2_MCAP if mcap else BagFormat.ROS2_SQLITE
+    return ros2_storage((bag_dir / "metadata.yaml").read_text(encoding="utf-8", errors="replace"))
 
 
 def _cmu_gpr_named(path: Path) -> bool:

@@ -10,6 +10,7 @@ once, so a file says where its bags were without spelling this machine's paths i
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -50,8 +51,8 @@ ROOT_ATTRIBUTES: dict[str, str] = {
     "are, and a bag file has the sha256 its download verified, if any",
     "reader": "how the bag was read: index (only the wanted records, through its own index), library (rosbags' "
     "reader, with why when the index could not be used), or csv",
-    "read_digest": "sha256 of every message the conversion read of the bag (topic, log time, bytes, in order); "
-    "empty for CSV logs",
+    "read_digest": "what the conversion read of the bag: the sha256 of the sha256 of the messages' topics and types, "
+    "log times, lengths and bytes, in order (bags.reader.ReadDigest); empty for CSV logs",
     "counts": "JSON: messages, traces and samples seen, kept and dropped",
     "warnings": "JSON list: what the conversion noticed (messages lost, stamps out of order, masked traces)",
     "history": "JSON list: what was done to the file since (upgrades to a newer format version), one line each",
@@ -261,14 +262,7 @@ class Provenance:
         None for a file made with ``checksums``: its every source is compared by sha256."""
         if reread is None or self.read_digest is None or self.checksums:
             return None
-        answer: list[bool] = []
-
-        def same() -> bool:
-            if not answer:
-                answer.append(reread() == self.read_digest)
-            return answer[0]
-
-        return same
+        return functools.cache(lambda: reread() == self.read_digest)
 
     def source_changes(self, deep: bool = False, reread: Reread | None = None) -> list[tuple[Path, str]]:
         """(location, how) of each source that changed since conversion, or cannot be read; moved
