@@ -19,6 +19,7 @@ bag, the same by either path.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import heapq
 import itertools
@@ -60,10 +61,16 @@ class ReadDigest:
         if not batch:
             return
         labels, stamps, sizes, data = self._parts
-        labels.update("".join(f"{m.topic}\0{m.msgtype}\0" for m in batch).encode())
-        stamps.update(struct.pack(f"<{len(batch)}q", *(m.log_ns for m in batch)))
-        sizes.update(struct.pack(f"<{len(batch)}Q", *(len(m.data) for m in batch)))
-        data.update(b"".join(m.data for m in batch))
+        labels.update("".join([self._label(m.topic, m.msgtype) for m in batch]).encode())
+        stamps.update(struct.pack(f"<{len(batch)}q", *[m.log_ns for m in batch]))
+        payloads = [m.data for m in batch]
+        sizes.update(struct.pack(f"<{len(batch)}Q", *map(len, payloads)))
+        data.update(b"".join(payloads))
+
+    @staticmethod
+    @functools.cache
+    def _label(topic: str, msgtype: str) -> str:
+        return f"{topic}\0{msgtype}\0"
 
     def hexdigest(self) -> str:
         return hashlib.sha256(b"".join(part.digest() for part in self._parts)).hexdigest()
@@ -285,8 +292,9 @@ class BagReader:
             if i not in by_file:
                 return
             info = {cid: (c.topic, c.msgtype, c.cdr) for cid, c in by_file[i].items()}
+            make = tuple.__new__  # RawMessage's own __new__, without its argument handling
             for batch in self._indexed[i].batches(list(by_file[i])):
-                yield [RawMessage(*info[cid], t, data) for t, _, _, cid, data in batch]
+                yield [make(RawMessage, (*info[cid], t, data)) for t, _, _, cid, data in batch]
 
         paths = [itertools.chain.from_iterable(map(batches, group)) for group in self._groups]
         if len(paths) > 1:  # split ROS1 parts: merged by time, message by message, as rosbags does

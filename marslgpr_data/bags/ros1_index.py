@@ -221,13 +221,10 @@ class Ros1IndexReader(IndexReader):
             if len(data) != uncompressed:
                 raise IndexUnusable("a chunk does not decompress to its declared size")
             buffers = {o: (data, 0) for _, _, o, _ in mine}
-        out = []
-        for t, cid, offset, i in mine:
-            buffer, base = buffers[offset]
-            out.append((t, rank[cid], seq << 32 | i, cid, _message(buffer, offset - base, cid, t)))
-        if out and min(out)[0] < chunk.start_ns:
+        if mine and min(m[0] for m in mine) < chunk.start_ns:
             raise IndexUnusable("a chunk holds messages before the start time the index gives it")
-        return out
+        key = seq << 32
+        return [(t, rank[cid], key | i, cid, _message(*buffers[offset], offset, cid, t)) for t, cid, offset, i in mine]
 
 
 def _index_size(chunk: _ChunkInfo) -> int:
@@ -254,8 +251,10 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
             cid, count = _u32(fields, "conn"), _u32(fields, "count")
         if chunk.counts.get(cid) != count or end - start != 12 * count:
             raise IndexUnusable("a chunk's index records disagree with the bag's index")
-        for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end]):
-            entries.append((cid, sec * 1_000_000_000 + nsec, offset))
+        entries += [
+            (cid, sec * 1_000_000_000 + nsec, offset)
+            for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end])
+        ]
         pos = end
     return entries
 
@@ -263,7 +262,8 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
 _INDEX_HEAD = b"\x2f\x00\x00\x00\x04\x00\x00\x00op=\x04\x08\x00\x00\x00ver=\x01\x00\x00\x00\x09\x00\x00\x00conn="
 _COUNT_FIELD = b"\x0a\x00\x00\x00count="
 _TIME_FIELD = b"\x0d\x00\x00\x00time="
-_TIME = struct.Struct("<II")
+_TIME_SIZE = struct.Struct("<III")
+"""A message record's time (sec, nsec) and data length, after the header's other fields."""
 
 
 @cache
@@ -273,13 +273,15 @@ def _message_header_start(cid: int) -> bytes:
     return b"\x26\x00\x00\x00\x04\x00\x00\x00op=\x02\x09\x00\x00\x00conn=" + _U32.pack(cid) + _TIME_FIELD
 
 
-def _message(buffer: bytes, at: int, cid: int, time_ns: int) -> bytes:
-    """The data of the message record at ``at``, checked against the index entry."""
-    expected = _message_header_start(cid) + _TIME.pack(*divmod(time_ns, 1_000_000_000))
-    if buffer[at : at + 42] == expected and at + 46 <= len(buffer):  # the usual record, checked whole
-        (size,) = _U32.unpack_from(buffer, at + 42)
-        if at + 46 + size <= len(buffer):
-            return bytes(buffer[at + 46 : at + 46 + size])
+def _message(buffer: bytes, base: int, offset: int, cid: int, time_ns: int) -> bytes:
+    """The data of the message record at ``offset`` in the chunk, which is at ``offset - base``
+    in ``buffer``, checked against the index entry."""
+    at = offset - base
+    if buffer[at : at + 34] == _message_header_start(cid) and at + 46 <= len(buffer):  # the usual record
+        sec, nsec, size = _TIME_SIZE.unpack_from(buffer, at + 34)
+        end = at + 46 + size
+        if sec * 1_000_000_000 + nsec == time_ns and end <= len(buffer):
+            return buffer[at + 46 : end]
     fields, start, end = _record(buffer, at)
     if fields.get("op") == bytes([OP_CONNECTION]):  # some writers put the connection record first
         fields, start, end = _record(buffer, end)
