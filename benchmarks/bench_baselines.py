@@ -17,6 +17,11 @@ time went, and checks the orderings the paper reports on real data:
     marslgpr-data synth /tmp/paper/raw -n 39 --duration 600 --test-sequences 4 --seed 2026
     marslgpr-data convert /tmp/paper/raw /tmp/paper/h5 --no-keep-raw
     python benchmarks/bench_baselines.py --data /tmp/paper/h5 --out /tmp/paper/runs
+
+``--variants tuned-nll`` adds the tuned GPRFormer with a heteroscedastic head (a variance per
+window, Gaussian negative log-likelihood), whose evaluation reports its calibration. A run
+directory that exists is resumed (a finished one trains nothing), so runs trained apart, at a
+thread each, are put in one table by naming them all.
 """
 
 from __future__ import annotations
@@ -34,21 +39,21 @@ from marslgpr_data.baselines.run_evaluation import MEAN, evaluate_runs
 from marslgpr_data.baselines.runs import open_run
 from marslgpr_data.baselines.training import train
 
+TUNED: dict[str, object] = {
+    "learning_rate": 3e-4,
+    "lr_warmup_steps": 200,
+    "direction": "magnitude",
+    "augment_reverse": 0.5,
+    "augment_noise": 0.05,
+    "augment_gain": 0.1,
+    "augment_shift": 16,
+}
+"""The changes to training GPRFormer needs here (docs/baselines.md says what each does, as measured)."""
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "paper": ("gprformer", {}),
-    "tuned": (
-        "gprformer",
-        {
-            "learning_rate": 1e-3,
-            "lr_warmup_steps": 200,
-            "direction": "magnitude",
-            "augment_reverse": 0.5,
-            "augment_noise": 0.05,
-            "augment_gain": 0.1,
-            "augment_shift": 2,
-        },
-    ),
+    "tuned": ("gprformer", TUNED),
     "wick": ("wick", {}),
+    "tuned-nll": ("gprformer", {**TUNED, "heteroscedastic": True, "loss": "gaussian_nll"}),
 }
 """Each run of the benchmark: the model and the config keys it changes from the model's defaults."""
 
@@ -57,7 +62,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, required=True, help="Directory of converted sequences.")
     parser.add_argument("--out", type=Path, required=True, help="Directory for the run directories.")
-    parser.add_argument("--variants", default=",".join(VARIANTS), help="Comma-separated variants to run.")
+    parser.add_argument(
+        "--variants", default="paper,tuned,wick", help=f"Comma-separated variants to run, of: {', '.join(VARIANTS)}."
+    )
     parser.add_argument("--epochs", type=int, default=10, help="Epochs of each GPRFormer run.")
     parser.add_argument("--wick-epochs", type=int, default=10, help="Epochs of the Wick.* run.")
     parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads.")

@@ -34,7 +34,10 @@ read_bytes / file size cold, rchar / file size warm (read_bytes is ~0 from a war
 
 Targets: uncompressed, the converter reads at most 1% of the file (the whole command (a)) and its
 read stage (h) is at least 5x faster than (c), both timed inside the process; compressed, (h) is
-within 1.2x of (g), timed the same way. The cost of converting the 1 TB release (1e12 bytes,
+within 1.2x of (g), timed the same way. Warm, (c) and (h) are also run 5 times in one process
+each, and the best is the steady state: the first run of a process includes what it does once
+(the typestore, the compiled deserializers, the bulk layouts), which a worker converting bag
+after bag pays once; both figures are printed and judged. The cost of converting the 1 TB release (1e12 bytes,
 all of one format) is extrapolated from the per-GB figures: warm, cold, and on a 150 MB/s disk
 (cold read_bytes / 150 MB/s + CPU seconds, no overlap assumed), for (a) and (e). Last, peak RSS of
 (a) on sequences of ``--memory-durations`` minutes (ros1, with cameras when the disk has room;
@@ -84,14 +87,17 @@ PLAIN = textwrap.dedent(
     from pathlib import Path
     from rosbags.highlevel import AnyReader
     topics = {"/gpr/traces", "/zed2i/zed_node/imu/data", "/joint_states", "/husky_velocity_controller/odom"}
-    n = 0
-    start = time.perf_counter()
-    with AnyReader([Path(sys.argv[1])]) as reader:
-        connections = [c for c in reader.connections if c.topic in topics]
-        for connection, _, raw in reader.messages(connections=connections):
-            reader.deserialize(raw, connection.msgtype)
-            n += 1
-    print(json.dumps({"messages": n, "read_s": time.perf_counter() - start}))
+    times = []
+    for _ in range(int(sys.argv[2])):
+        n = 0
+        start = time.perf_counter()
+        with AnyReader([Path(sys.argv[1])]) as reader:
+            connections = [c for c in reader.connections if c.topic in topics]
+            for connection, _, raw in reader.messages(connections=connections):
+                reader.deserialize(raw, connection.msgtype)
+                n += 1
+        times.append(time.perf_counter() - start)
+    print(json.dumps({"messages": n, "read_s": times[0], "best_s": min(times)}))
     """
 )
 
@@ -103,11 +109,14 @@ READ = textwrap.dedent(
     from marslgpr_data.topics import load_topics
     fmt, bag, poses = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])
     topics = load_topics()
-    start = time.perf_counter()
-    raw = RosSource(fmt, (bag,), poses).read(topics, False, None)
+    times = []
+    for _ in range(int(sys.argv[4])):
+        start = time.perf_counter()
+        raw = RosSource(fmt, (bag,), poses).read(topics, False, None)
+        times.append(time.perf_counter() - start)
     n = raw.counts.get("gpr_messages", raw.gpr_stamps.size) + sum(
         len(r) for r in (raw.imu, raw.wheels, raw.odom) if r is not None)
-    print(json.dumps({"messages": n, "read_s": time.perf_counter() - start, "reader": raw.reader}))
+    print(json.dumps({"messages": n, "read_s": times[0], "best_s": min(times), "reader": raw.reader}))
     """
 )
 """The converter's read stage alone: the bag's messages of the wanted topics into each role's
@@ -198,16 +207,19 @@ def layout(fmt: str, seqs: dict[str, Path], alone_root: Path) -> tuple[Path, Pat
     return alone, alone / f"{name}.mcap"
 
 
-def commands(fmt: str, src: Path, bag: Path, dest: Path, has_reader: bool) -> dict[str, list[str]]:
+def commands(fmt: str, src: Path, bag: Path, dest: Path, has_reader: bool, repeat: int = 1) -> dict[str, list[str]]:
+    """The commands of one format; ``repeat``: how often the read stages (plain and read) run in
+    their process (the first is the one timed as a command; the best is the steady state)."""
     files = [str(p) for p in bag_files(bag)]
+    poses = str(next(src.glob("*_poses.txt")))
 
     def convert(name: str, *extra: str) -> list[str]:
         return [CLI, "convert", str(src), str(dest / name), "--format", CLI_FORMAT.get(fmt, fmt), *extra]
 
     cmds = {
         "cat": ["sh", "-c", 'exec cat "$@" > /dev/null', "cat", *files],
-        "plain": [sys.executable, "-c", PLAIN, str(bag)],
-        "read": [sys.executable, "-c", READ, CLI_FORMAT.get(fmt, fmt), str(bag), str(next(src.glob("*_poses.txt")))],
+        "plain": [sys.executable, "-c", PLAIN, str(bag), str(repeat)],
+        "read": [sys.executable, "-c", READ, CLI_FORMAT.get(fmt, fmt), str(bag), poses, str(repeat)],
         "convert": convert("default", "--no-checksums"),
         "rerun": convert("default", "--no-checksums"),
         "checksums": convert("checksums", "--checksums"),
@@ -264,8 +276,17 @@ def bench(fmt: str, seqs: dict, warmups: dict, scratch: Path, has_reader: bool, 
             if state == "cold" and evict(files, drop):
                 measure(wcmds[key])  # the interpreter and libraries back into the cache, not the bag
             row[state][key] = measure(argv)
+    steady = commands(fmt, src, bag, scratch / "h5" / fmt, has_reader, STEADY_REPEAT)
+    for key in ("plain", "read"):  # warm: the read stages again, run STEADY_REPEAT times in one process
+        row["warm"][f"{key} steady"] = measure(steady[key])
     shutil.rmtree(scratch / "h5" / fmt, ignore_errors=True)
     return row
+
+
+STEADY_REPEAT = 5
+"""Warm, the read stages run this often in their process: the first, as cold, includes what a
+process does once (compiling the deserializers, the typestore, the bulk layouts); the best is
+the steady state of a worker converting bag after bag."""
 
 
 def verdict(ok: bool) -> str:
@@ -304,11 +325,18 @@ def report(rows: list[dict], state: str) -> None:
         print(f"eviction check, cat's read_bytes / file size: {', '.join(seen)}: {'OK' if ok else 'NOT COLD'}")
     print("read stage, timed inside each process after its imports (the converter's RosSource.read: index")
     print("or library path and bulk decoding; plain: AnyReader and deserialize; floor: read and decompress)")
-    print(f"{'format':<15}{'plain s':>8}{'convert read s':>15}{'plain/read':>11}{'floor s':>8}  reader")
+    steady = state == "warm"
+    if steady:
+        print(f"(first run in the process; then the best of {STEADY_REPEAT} runs in it, the steady state)")
+    extra = f"{'steady plain s':>15}{'read s':>8}{'ratio':>7}" if steady else ""
+    print(f"{'format':<15}{'plain s':>8}{'convert read s':>15}{'plain/read':>11}{'floor s':>8}{extra}  reader")
     for r in rows:
         m = r[state]
         plain, read = _inner(m["plain"]), _inner(m["read"])
         floor = f"{_inner(m['decompress']):8.2f}" if "decompress" in m else f"{'':8}"
+        if steady:
+            bp, br = _inner(m["plain steady"], "best_s"), _inner(m["read steady"], "best_s")
+            floor += f"{bp:15.2f}{br:8.2f}{bp / br:7.2f}"
         reader = json.loads(m["read"]["last"]).get("reader", "?") if not m["read"]["code"] else "failed"
         print(f"{r['format']:<15}{plain:8.2f}{read:15.2f}{plain / read:11.2f}{floor}  {reader[:60]}")
     print("targets (bytes: the whole convert command; speed: the read stage):")
@@ -322,16 +350,21 @@ def report(rows: list[dict], state: str) -> None:
         else:
             pct = 100 * c["read_bytes" if state == "cold" else "rchar"] / r["bytes"]
             speed = _inner(m["plain"]) / read
-            print(
+            line = (
                 f"  {r['format']:<15}read {pct:.2f}% of the file (<= 1%): {verdict(pct <= 1)}; "
                 f"read stage {speed:.2f}x faster than plain (>= 5x): {verdict(speed >= 5)}"
             )
+            if steady:
+                speed = _inner(m["plain steady"], "best_s") / _inner(m["read steady"], "best_s")
+                line += f"; steady {speed:.2f}x: {verdict(speed >= 5)}"
+            print(line)
 
 
-def _inner(result: dict) -> float:
-    """The seconds a child measured itself, after its imports (``read_s`` on its last line)."""
+def _inner(result: dict, key: str = "read_s") -> float:
+    """The seconds a child measured itself, after its imports (``read_s`` on its last line: the
+    first run; ``best_s``: the best of its runs)."""
     try:
-        return float(json.loads(result["last"])["read_s"])
+        return float(json.loads(result["last"])[key])
     except (ValueError, KeyError, TypeError):
         return float("nan")
 
