@@ -5,7 +5,9 @@ directory of converted sequences and prints, after every epoch, its training los
 test split, the MSE (m²), R² and correlation of its predictions with the truth. The target is
 the size of the displacement over the window (``direction = "magnitude"``: the sign comes from
 the encoders in the real pipeline); the batches go through the training's own ``augment``, so
-a variant is exactly a set of ``TrainingConfig`` keys. ``cnn`` is a small convolutional
+a variant is a set of ``TrainingConfig`` keys. Unlike ``train``, the loop trains on the whole
+train split (no validation hold-out) and keeps the learning rate constant after its warm-up
+(no schedule). ``cnn`` is a small convolutional
 network (not a baseline of the paper, not part of the package): a reference for what the
 filtered B-scans hold when the model has a locality prior.
 

@@ -18,6 +18,8 @@ sequence with cameras (about 4.4 GB a format, 99% images) is written twice, plai
     zstandard (MCAP), nothing deserialized, no CRC checked: the floor of a reader that needs
     every chunk. A reader that skips the chunks holding none of the wanted messages can beat it
     (in synth's lz4 ROS1 bags half the chunks hold one RGB image and nothing else).
+(h) the converter's read stage alone (``RosSource.read``: the bag's messages of the wanted
+    topics decoded into each role's rows), timed inside its process after the imports.
 
 How: each command is the child of a small Python wrapper that reads its own ``/proc/self/io``
 before and after (a reaped child's counts are added to its parent's): ``read_bytes`` (bytes
@@ -37,11 +39,12 @@ read stage (h) is at least 5x faster than (c), both timed inside the process; co
 within 1.2x of (g), timed the same way. Warm, (c) and (h) are also run 5 times in one process
 each, and the best is the steady state: the first run of a process includes what it does once
 (the typestore, the compiled deserializers, the bulk layouts), which a worker converting bag
-after bag pays once; both figures are printed and judged. The cost of converting the 1 TB release (1e12 bytes,
-all of one format) is extrapolated from the per-GB figures: warm, cold, and on a 150 MB/s disk
-(cold read_bytes / 150 MB/s + CPU seconds, no overlap assumed), for (a) and (e). Last, peak RSS of
-(a) on sequences of ``--memory-durations`` minutes (ros1, with cameras when the disk has room;
-the output says which); target under 300 MB.
+after bag pays once; both are printed, and for the uncompressed formats both are judged. The
+cost of converting the 1 TB release (1e12 bytes, all of one format) is extrapolated from the
+per-GB figures: warm, cold, and on a 150 MB/s disk (cold read_bytes / 150 MB/s + CPU seconds,
+no overlap assumed), for (a) and (e). Last, peak RSS of (a) on sequences of
+``--memory-durations`` minutes (ros1, with cameras when the disk has room; the output says
+which); target under 300 MB.
 """
 
 from __future__ import annotations

@@ -281,7 +281,7 @@ def _message(buffer: bytes, base: int, offset: int, cid: int, time_ns: int) -> b
         sec, nsec, size = _TIME_SIZE.unpack_from(buffer, at + 34)
         end = at + 46 + size
         if sec * 1_000_000_000 + nsec == time_ns and end <= len(buffer):
-            return buffer[at + 46 : end]
+            return bytes(buffer[at + 46 : end])  # no copy of a bytes slice; a view would hold the chunk
     fields, start, end = _record(buffer, at)
     if fields.get("op") == bytes([OP_CONNECTION]):  # some writers put the connection record first
         fields, start, end = _record(buffer, end)
