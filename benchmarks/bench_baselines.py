@@ -19,7 +19,9 @@ time went, and checks the orderings the paper reports on real data:
     python benchmarks/bench_baselines.py --data /tmp/paper/h5 --out /tmp/paper/runs
 
 ``--variants tuned-nll`` adds the tuned GPRFormer with a heteroscedastic head (a variance per
-window, Gaussian negative log-likelihood), whose evaluation reports its calibration. A run
+window, Gaussian negative log-likelihood), whose evaluation reports its calibration;
+``tuned-shift40`` the tuned one with shifts of up to 40 samples; ``tuned-seed1`` the tuned one
+from another seed (weights, validation draw, shuffling), to see how much two runs differ. A run
 directory that exists is resumed (a finished one trains nothing), so runs trained apart, at a
 thread each, are put in one table by naming them all.
 """
@@ -54,6 +56,8 @@ VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "tuned": ("gprformer", TUNED),
     "wick": ("wick", {}),
     "tuned-nll": ("gprformer", {**TUNED, "heteroscedastic": True, "loss": "gaussian_nll"}),
+    "tuned-shift40": ("gprformer", {**TUNED, "augment_shift": 40}),
+    "tuned-seed1": ("gprformer", {**TUNED, "seed": 1}),
 }
 """Each run of the benchmark: the model and the config keys it changes from the model's defaults."""
 
