@@ -29,7 +29,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from marslgpr_data.baselines.gprformer import GPRFormer, GPRFormerConfig
-from marslgpr_data.baselines.training import augment, window_target
+from marslgpr_data.baselines.training import augment, lr_factor, window_target
 from marslgpr_data.datasets import SequenceDataset
 
 COMMON = {
@@ -83,7 +83,10 @@ def windows(ds: SequenceDataset) -> tuple[torch.Tensor, torch.Tensor]:
 
 def run(name: str, changes: dict[str, object], data: tuple, minutes: float) -> list[dict[str, float]]:
     (x, steps), (x_test, steps_test) = data
-    config = GPRFormerConfig(samples=x.shape[2], window=x.shape[1], direction="magnitude", **changes)
+    # A wall-clock budget has no last step to decay towards: the warm-up, then a constant rate.
+    config = GPRFormerConfig(
+        samples=x.shape[2], window=x.shape[1], direction="magnitude", lr_schedule="constant", **changes
+    )
     span = config.window - 1
     truth = window_target(steps_test, span, "magnitude")
     torch.manual_seed(0)
@@ -98,7 +101,7 @@ def run(name: str, changes: dict[str, object], data: tuple, minutes: float) -> l
             rows = order[i : i + config.batch_size]
             bscan, batch_steps = augment(x[rows], steps[rows], config, generator)
             for group in optimizer.param_groups:
-                group["lr"] = config.learning_rate * min(1.0, (step + 1) / max(config.lr_warmup_steps, 1))
+                group["lr"] = config.learning_rate * lr_factor(config, step, step + 1)
             loss = F.mse_loss(net(bscan), window_target(batch_steps, span, "magnitude"))
             optimizer.zero_grad()
             loss.backward()
