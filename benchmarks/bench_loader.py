@@ -11,10 +11,9 @@ without ``__getitems__``, so that the DataLoader calls ``ds[i]`` for each index,
 ``collate_fn=collate_windows``, which hands the gathered batch over without taking it apart and
 stacking it again (what the DataModule and the training loop use). All three give the same
 batches. It then
-times one training step (forward, backward, Adam) of a model with GPRFormer's dimensions at
-batch 128 (a linear 200 -> 256 encoder, learned positions, six pre-norm transformer layers with
-four heads and an MLP ratio of 3, sequence pooling and a two-layer head) and prints how long
-the loader takes to deliver one batch, as a share of that step. The loader must not be what a
+times one training step (forward, backward, Adam) of the paper's GPRFormer
+(``baselines.gprformer``, its default config) at batch 128 and prints how long the loader
+takes to deliver one batch, as a share of that step. The loader must not be what a
 training run waits on.
 """
 
@@ -31,32 +30,17 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset
 
 from marslgpr_data import SequenceDataset
+from marslgpr_data.baselines.gprformer import GPRFormer, GPRFormerConfig
 from marslgpr_data.datasets import collate_windows
 
 
-class GPRFormerSized(nn.Module):
-    """A stand-in with GPRFormer's sizes (paper section III-B), for timing only."""
-
-    def __init__(self, window: int = 10, samples: int = 200, dim: int = 256, layers: int = 6, heads: int = 4) -> None:
-        super().__init__()
-        self.encode = nn.Linear(samples, dim)
-        self.position = nn.Parameter(torch.zeros(1, window, dim))
-        layer = nn.TransformerEncoderLayer(dim, heads, dim_feedforward=3 * dim, batch_first=True, norm_first=True)
-        self.transformer = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
-        self.pool = nn.Linear(dim, 1)
-        self.head = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(), nn.Dropout(0.1), nn.Linear(dim, 1))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        tokens = self.transformer(self.encode(x) + self.position)
-        weights = torch.softmax(self.pool(tokens), dim=1)
-        return self.head((weights * tokens).sum(dim=1)).squeeze(-1)
-
-
 def model_step_seconds(batch: int = 128, repeats: int = 20) -> float:
+    """Seconds of one training step (forward, backward, Adam) of the paper's GPRFormer."""
     torch.manual_seed(0)
-    model = GPRFormerSized()
+    config = GPRFormerConfig()
+    model = GPRFormer(config)
     optimiser = torch.optim.Adam(model.parameters(), lr=1e-4)
-    x, y = torch.randn(batch, 10, 200), torch.randn(batch)
+    x, y = torch.randn(batch, config.window, config.samples), torch.randn(batch)
     for _ in range(3):  # warm-up
         loss = nn.functional.mse_loss(model(x), y)
         optimiser.zero_grad()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import shutil
 import struct
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from marslgpr_data.bags import BagFormat
-from marslgpr_data.bags.indexed import IndexUnusable, flatten, in_time_order, merged
+from marslgpr_data.bags.indexed import IndexUnusable, RandomFile, flatten, in_time_order, merged, read_merged
 from marslgpr_data.bags.mcap_index import McapIndexReader
 from marslgpr_data.bags.reader import BagReader, RawMessage, ReadDigest
 from marslgpr_data.bags.ros1_index import Ros1IndexReader, _record
@@ -220,6 +221,68 @@ def test_merged_reads_cover_every_range_once(pairs: list[tuple[int, int]], gap: 
         assert start == min(ranges[i][0] for i in covered) and stop == max(ranges[i][1] for i in covered)
     for (_, stop, _), (start, _, _) in itertools.pairwise(reads):
         assert start - stop >= gap
+
+
+@given(st.lists(st.tuples(st.integers(0, 9_000), st.integers(0, 300)), max_size=40))
+def test_read_merged_reads_what_merged_reads(pairs: list[tuple[int, int]]) -> None:
+    """The numpy form of the merged reads: the same reads, and every range's bytes where it says."""
+    content = bytes(range(256)) * 40
+    ranges = [(lo, lo + n) for lo, n in pairs]
+    with tempfile.NamedTemporaryFile() as f:
+        f.write(content)
+        f.flush()
+        file = RandomFile(Path(f.name))
+        try:
+            buffer, at = read_merged(file, np.array([lo for lo, _ in ranges]), np.array([hi for _, hi in ranges]))
+            assert file.bytes_read == sum(stop - start for start, stop, _ in merged(ranges))
+        finally:
+            file.close()
+    assert len(buffer) == file.bytes_read
+    for (lo, hi), a in zip(ranges, at.tolist(), strict=True):
+        assert buffer[a : a + hi - lo] == content[lo:hi]
+
+
+@pytest.mark.parametrize("run", [1, 7, 100_000])
+def test_chunks_read_in_runs_give_what_the_library_gives(
+    worlds: dict[bool, Path], tmp_path: Path, run: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Uncompressed chunks are read a run at a time (``RUN`` wanted messages): a chunk a run,
+    a few, or the whole bag at once give the same messages in the same order."""
+    from marslgpr_data.bags import ros1_index
+
+    monkeypatch.setattr(ros1_index, "RUN", run)
+    _, bag = _sequence(worlds, "ros1", tmp_path)
+    fast, plain, fast_digest, plain_digest, path = _both([bag], WANTED)
+    assert path == "index" and len(fast) > 1000 and fast == plain and fast_digest == plain_digest
+
+
+def test_a_message_record_in_another_writers_field_order_is_parsed(
+    worlds: dict[bool, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """ROS's C++ writer may order a message record's fields otherwise (conn before op): the
+    quick check does not know the record, which is then parsed alone, to the same message."""
+    from marslgpr_data.bags import ros1_index
+
+    _, bag = _sequence(worlds, "ros1", tmp_path)
+    data = bag.read_bytes()
+    reader = Ros1IndexReader(bag)
+    (gpr,) = [c.id for c in reader.connections if c.topic == "/gpr/traces"]
+    reader.close()
+    parsed: list[int] = []
+    parse = ros1_index._message
+
+    def counted(buffer: bytes, base: int, offset: int, cid: int, time_ns: int) -> bytes:
+        parsed.append(cid)
+        return parse(buffer, base, offset, cid, time_ns)
+
+    monkeypatch.setattr(ros1_index, "_message", counted)
+    op, conn = b"\x04\x00\x00\x00op=\x02", b"\x09\x00\x00\x00conn=" + struct.pack("<I", gpr)
+    usual = b"\x26\x00\x00\x00" + op + conn + b"\x0d\x00\x00\x00time="
+    assert data.count(usual) > 10
+    bag.write_bytes(data.replace(usual, b"\x26\x00\x00\x00" + conn + op + b"\x0d\x00\x00\x00time=", 7))
+    fast, plain, fast_digest, plain_digest, path = _both([bag], WANTED)
+    assert path == "index" and fast == plain and fast_digest == plain_digest
+    assert parsed == [gpr] * 7  # the seven records, and only they, parsed alone
 
 
 @given(st.lists(st.lists(st.integers(0, 1000), min_size=1, max_size=8), max_size=8))

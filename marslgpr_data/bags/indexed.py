@@ -22,6 +22,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import TypeVar
 
+import numpy as np
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -162,6 +163,27 @@ def read_records(
         for i in covered:
             buffers[wanted[i]] = (data, lo - start)
     return buffers
+
+
+def read_merged(file: RandomFile, lo: np.ndarray, hi: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """The byte ranges ``[lo, hi)`` of ``file`` as one buffer, and where each range begins in
+    it: ``read_records``' reads (ranges less than ``MERGE_GAP`` apart read at once), found with
+    numpy for many ranges at a time."""
+    if not len(lo):
+        return b"", np.zeros(0, dtype=np.int64)
+    order = np.lexsort((hi, lo))
+    lo_sorted = lo[order]
+    stop = np.maximum.accumulate(hi[order])
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = lo_sorted[1:] - stop[:-1] >= MERGE_GAP
+    first = np.flatnonzero(new)
+    read_lo, read_hi = lo_sorted[first], stop[np.append(first[1:] - 1, len(order) - 1)]
+    parts = [file.read(a, b - a) for a, b in zip(read_lo.tolist(), read_hi.tolist(), strict=True)]
+    base = np.cumsum(read_hi - read_lo) - (read_hi - read_lo)
+    group = np.cumsum(new) - 1
+    at = np.empty(len(order), dtype=np.int64)
+    at[order] = base[group] + lo_sorted - read_lo[group]
+    return b"".join(parts), at
 
 
 Chunk = TypeVar("Chunk")

@@ -19,11 +19,20 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
 
+import numpy as np
 from lz4.frame import decompress as lz4_decompress
 from rosbags.rosbag1.reader import normalize as normalize_topic
 from rosbags.typesys.msg import normalize_msgtype
 
-from .indexed import IndexedConnection, IndexReader, IndexUnusable, Message, in_time_order, read_records
+from .indexed import (
+    IndexedConnection,
+    IndexReader,
+    IndexUnusable,
+    Message,
+    in_time_order,
+    read_merged,
+    read_records,
+)
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -36,6 +45,9 @@ DECOMPRESSORS: dict[str, Callable[[bytes], bytes]] = {
 }
 _U32 = struct.Struct("<I")
 _INDEX_ENTRY = struct.Struct("<III")
+_ENTRY_DTYPE = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
+RUN = 4096
+"""Wanted messages of consecutive uncompressed chunks found, read and checked together."""
 
 
 def _fields(header: bytes | memoryview) -> dict[str, bytes]:
@@ -163,25 +175,40 @@ class Ros1IndexReader(IndexReader):
         """Ties in time as rosbags breaks them: by the connection's place in ``wanted``, then by
         chunk, then by the message's place in the chunk's index."""
         rank = {cid: i for i, cid in enumerate(dict.fromkeys(wanted))}
-        chunks = [(c.start_ns, (i, c)) for i, c in enumerate(self._chunks) if rank.keys() & c.counts.keys()]
-        order = sorted(chunks, key=lambda c: c[0])
-        following = {order[i][1][0]: order[i + 1][1][1] for i in range(len(order) - 1)}
+        order = sorted(
+            ((c.start_ns, i, c) for i, c in enumerate(self._chunks) if rank.keys() & c.counts.keys()),
+            key=lambda c: c[0],
+        )
+        following = {order[i][1]: order[i + 1][2] for i in range(len(order) - 1)}
+        runs: list[tuple[int, list[tuple[int, _ChunkInfo]]]] = []  # consecutive chunks in time order
+        held = 0
+        for start_ns, seq, chunk in order:
+            if not runs or held >= RUN:
+                runs.append((start_ns, []))
+                held = 0
+            runs[-1][1].append((seq, chunk))
+            held += sum(chunk.counts.get(cid, 0) for cid in rank)
 
-        def read(numbered: tuple[int, _ChunkInfo]) -> list[tuple[int, int, int, int, bytes]]:
-            seq, chunk = numbered
+        def read(run: list[tuple[int, _ChunkInfo]]) -> list[Message]:
+            seq, chunk = run[0]
             try:
-                return self._chunk_messages(chunk, seq, rank, following.get(seq))
+                heads = [self._chunk_head(c) for _, c in run]
+                if all(head[0] == "none" for head in heads):
+                    return self._uncompressed_messages(run, heads, rank)
+                out: list[Message] = []
+                for (seq, chunk), head in zip(run, heads, strict=True):
+                    out += self._chunk_messages(chunk, head, seq, rank, following.get(seq))
+                return out
             except IndexUnusable:
                 raise
             except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
                 why = f"{type(exc).__name__}: {exc}"
                 raise IndexUnusable(f"the chunk at {chunk.position} cannot be read ({why})") from None
 
-        yield from in_time_order(chunks, read)
+        yield from in_time_order(runs, read)
 
-    def _chunk_messages(
-        self, chunk: _ChunkInfo, seq: int, rank: dict[int, int], following: _ChunkInfo | None
-    ) -> list[tuple[int, int, int, int, bytes]]:
+    def _chunk_head(self, chunk: _ChunkInfo) -> tuple[str, int, int, int]:
+        """(compression, uncompressed size, stored size, where its data starts) of a chunk."""
         head = self.file.read(chunk.position, min(_HEAD, self.file.size - chunk.position))
         (header_len,) = _U32.unpack_from(head, 0) if len(head) >= 4 else (0,)
         if header_len + 8 > len(head):
@@ -194,7 +221,20 @@ class Ros1IndexReader(IndexReader):
             raise IndexUnusable(f"a chunk is compressed with {compression!r}, which the fast reader does not know")
         uncompressed = _u32(fields, "size")
         (stored,) = _U32.unpack_from(head, 4 + header_len)
-        data_start = chunk.position + 8 + header_len
+        if compression == "none" and stored != uncompressed:
+            raise IndexUnusable("an uncompressed chunk's size fields disagree")
+        return compression, uncompressed, stored, chunk.position + 8 + header_len
+
+    def _chunk_messages(
+        self,
+        chunk: _ChunkInfo,
+        head: tuple[str, int, int, int],
+        seq: int,
+        rank: dict[int, int],
+        following: _ChunkInfo | None,
+    ) -> list[Message]:
+        """The wanted messages of one chunk, a record at a time (a compressed chunk, decompressed)."""
+        compression, uncompressed, stored, data_start = head
         data_end = data_start + stored
         index_size = min(_index_size(chunk), self.file.size - data_end)
         if compression == "none":
@@ -203,8 +243,6 @@ class Ros1IndexReader(IndexReader):
             self.file.read_through()
             block = self.file.read(data_start, stored + index_size)
             entries = _index_entries(chunk, memoryview(block)[stored:])
-        if compression == "none" and stored != uncompressed:
-            raise IndexUnusable("an uncompressed chunk's size fields disagree")
         if any(offset >= uncompressed for _, _, offset in entries):
             raise IndexUnusable("a chunk's index points past the chunk's end")
         mine = [(t, cid, offset, i) for i, (cid, t, offset) in enumerate(entries) if cid in rank]
@@ -226,6 +264,74 @@ class Ros1IndexReader(IndexReader):
         key = seq << 32
         return [(t, rank[cid], key | i, cid, _message(*buffers[offset], offset, cid, t)) for t, cid, offset, i in mine]
 
+    def _uncompressed_messages(
+        self, run: list[tuple[int, _ChunkInfo]], heads: list[tuple[str, int, int, int]], rank: dict[int, int]
+    ) -> list[Message]:
+        """The wanted messages of a run of uncompressed chunks, in order, their records found,
+        read and checked together: numpy's cost a call is then small beside Python's a message.
+        The same reads and checks as ``_chunk_messages``; a record the quick check does not
+        recognise (another writer's field order) is parsed alone."""
+        spans: list[bytes] = []
+        span_cids: list[int] = []
+        span_chunks: list[int] = []
+        for w, ((_, chunk), (_, _, stored, data_start)) in enumerate(zip(run, heads, strict=True)):
+            data_end = data_start + stored
+            block = self.file.read(data_end, min(_index_size(chunk), self.file.size - data_end))
+            for cid, start, end in _index_spans(chunk, block):
+                spans.append(block[start:end])
+                span_cids.append(cid)
+                span_chunks.append(w)
+        entries = np.frombuffer(b"".join(spans), dtype=_ENTRY_DTYPE)
+        per_span = np.array([len(s) // 12 for s in spans], dtype=np.int64)
+        cid = np.repeat(np.array(span_cids, dtype=np.int64), per_span)
+        where = np.repeat(np.array(span_chunks, dtype=np.int64), per_span)  # the chunk's place in the run
+        per_chunk = np.bincount(where, minlength=len(run))
+        number = np.arange(len(entries)) - np.repeat(np.cumsum(per_chunk) - per_chunk, per_chunk)
+        offset = entries["offset"].astype(np.int64)
+        sizes = np.array([head[1] for head in heads], dtype=np.int64)
+        if (offset >= sizes[where]).any():
+            raise IndexUnusable("a chunk's index points past the chunk's end")
+        # A record runs to where the next record of its chunk (or the chunk) begins.
+        keys = np.unique(np.concatenate([where << 32 | offset, np.arange(len(run)) << 32 | sizes]))
+        ids = np.array(sorted(rank), dtype=np.int64)
+        mine = np.isin(cid, ids)
+        cid, where, number, offset = cid[mine], where[mine], number[mine], offset[mine]
+        time_ns = entries["sec"][mine].astype(np.int64) * 1_000_000_000 + entries["nsec"][mine]
+        starts = np.array([c.start_ns for _, c in run], dtype=np.int64)
+        if (time_ns < starts[where]).any():
+            raise IndexUnusable("a chunk holds messages before the start time the index gives it")
+        extent = (keys[np.searchsorted(keys, where << 32 | offset, side="right")] & 0xFFFFFFFF) - offset
+        lo = np.array([head[3] for head in heads], dtype=np.int64)[where] + offset
+        buffer, at = read_merged(self.file, lo, lo + extent)
+        # The usual record, as rosbag writes it: the 34 bytes before its time, then time and length.
+        heads_at = at[:, None] + np.arange(46)
+        quick = extent >= 46
+        record = np.frombuffer(buffer, dtype=np.uint8)[np.where(quick[:, None], heads_at, 0)]
+        expected = np.frombuffer(b"".join(_message_header_start(int(c)) for c in ids), dtype=np.uint8)
+        quick &= (record[:, :34] == expected.reshape(len(ids), 34)[np.searchsorted(ids, cid)]).all(axis=1)
+        sec, nsec, size = record[:, 34:46].copy().view("<u4").T.astype(np.int64)
+        quick &= (sec * 1_000_000_000 + nsec == time_ns) & (46 + size <= extent)
+        data = [
+            buffer[a + 46 : a + 46 + n] if ok else _message(buffer[a : a + e], 0, 0, c, t)
+            for a, n, ok, e, c, t in zip(
+                at.tolist(), size.tolist(), quick.tolist(), extent.tolist(), cid.tolist(), time_ns.tolist(), strict=True
+            )
+        ]
+        seqs = np.array([seq for seq, _ in run], dtype=np.int64)
+        key = seqs[where] << 32 | number
+        by_rank = np.array([rank[c] for c in ids.tolist()], dtype=np.int64)[np.searchsorted(ids, cid)]
+        order = np.lexsort((key, by_rank, time_ns))
+        return list(
+            zip(
+                time_ns[order].tolist(),
+                by_rank[order].tolist(),
+                key[order].tolist(),
+                cid[order].tolist(),
+                [data[i] for i in order.tolist()],
+                strict=True,
+            )
+        )
+
 
 def _index_size(chunk: _ChunkInfo) -> int:
     """The bytes of a chunk's index-data records: each a 47-byte header (op, ver, conn, count),
@@ -233,9 +339,10 @@ def _index_size(chunk: _ChunkInfo) -> int:
     return sum(55 + 12 * n for n in chunk.counts.values())
 
 
-def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int, int, int]]:
-    """``(connection, time, offset)`` of every message of the chunk, from its index records."""
-    entries: list[tuple[int, int, int]] = []
+def _index_spans(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int, int, int]]:
+    """``(connection, start, end)`` in ``block`` of each of a chunk's index-data records' entries
+    (12 bytes a message: sec, nsec, offset), checked against the chunk's counts."""
+    spans: list[tuple[int, int, int]] = []
     pos = 0
     for _ in chunk.counts:
         if block[pos : pos + 33] == _INDEX_HEAD and block[pos + 37 : pos + 47] == _COUNT_FIELD:
@@ -251,12 +358,18 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
             cid, count = _u32(fields, "conn"), _u32(fields, "count")
         if chunk.counts.get(cid) != count or end - start != 12 * count:
             raise IndexUnusable("a chunk's index records disagree with the bag's index")
-        entries += [
-            (cid, sec * 1_000_000_000 + nsec, offset)
-            for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end])
-        ]
+        spans.append((cid, start, end))
         pos = end
-    return entries
+    return spans
+
+
+def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int, int, int]]:
+    """``(connection, time, offset)`` of every message of the chunk, from its index records."""
+    return [
+        (cid, sec * 1_000_000_000 + nsec, offset)
+        for cid, start, end in _index_spans(chunk, block)
+        for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(block[start:end])
+    ]
 
 
 _INDEX_HEAD = b"\x2f\x00\x00\x00\x04\x00\x00\x00op=\x04\x08\x00\x00\x00ver=\x01\x00\x00\x00\x09\x00\x00\x00conn="
