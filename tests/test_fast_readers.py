@@ -474,6 +474,33 @@ def test_the_files_of_a_rosbag2_directory_come_from_its_metadata() -> None:
     assert _listed_files("rosbag2_bagfile_information:\n  relative_file_paths: [a.mcap]\n") == []
 
 
+def test_chunk_infos_in_another_writers_field_order_are_parsed(worlds: dict[bool, Path], tmp_path: Path) -> None:
+    """The index section's chunk-info records with their header fields sorted by name (as ROS's
+    C++ writer may write them) are parsed field by field, to the same chunks and messages."""
+    from marslgpr_data.bags.ros1_index import _fields, _usual_chunk_info
+
+    _, bag = _sequence(worlds, "ros1", tmp_path)
+    data = bytearray(bag.read_bytes())
+    header, _, _ = _record(data, 13)
+    at = int.from_bytes(header["index_pos"], "little")
+    resorted = 0
+    while at < len(data):
+        head, start, end = _record(data, at)
+        if head["op"] == b"\x06":
+            assert _usual_chunk_info(bytes(data), at) is not None
+            fields = _fields(memoryview(data)[at + 4 : start - 4])
+            data[at + 4 : start - 4] = b"".join(
+                struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
+                for name, value in sorted(fields.items())
+            )
+            assert _usual_chunk_info(bytes(data), at) is None
+            resorted += 1
+        at = end
+    bag.write_bytes(bytes(data))
+    fast, plain, fast_digest, plain_digest, path = _both([bag], WANTED)
+    assert resorted > 5 and path == "index" and fast == plain and fast_digest == plain_digest
+
+
 def test_index_records_in_another_writers_field_order_are_parsed() -> None:
     """rosbags writes op, ver, conn, count (read by the fast path); ROS's C++ writer sorts the
     fields by name (conn, count, op, ver), which the generic parser reads the same."""

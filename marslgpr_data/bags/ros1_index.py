@@ -105,6 +105,33 @@ def _record(buffer: bytes | memoryview, at: int) -> tuple[dict[str, bytes], int,
     return fields, start, start + size
 
 
+_CHUNK_INFO = struct.Struct("<I12s12s10sQ15sII13s8s10sII")
+"""A chunk-info record as rosbag writes it: the header's length (100); its fields op, ver,
+chunk_pos, start_time, end_time and count, each a length, ``name=`` and the value; the data's length."""
+_CHUNK_INFO_NAMES = (
+    100,
+    b"\x04\x00\x00\x00op=\x06\x08\x00\x00\x00",
+    b"ver=\x01\x00\x00\x00\x12\x00\x00\x00",
+    b"chunk_pos=",
+    b"\x13\x00\x00\x00start_time=",
+    b"\x11\x00\x00\x00end_time=",
+    b"\x0a\x00\x00\x00count=",
+)
+
+
+def _usual_chunk_info(index: bytes, at: int) -> tuple[int, int, int, int] | None:
+    """(chunk position, start time, connections, where the data starts) of the chunk-info
+    record at ``at``, if it is laid out as rosbag writes it; else None (parse it field by field)."""
+    if at + _CHUNK_INFO.size > len(index):
+        return None
+    size, op_ver, ver_pos, pos, position, start, sec, nsec, end, _, count, n, data_len = _CHUNK_INFO.unpack_from(
+        index, at
+    )
+    if (size, op_ver, ver_pos, pos, start, end, count) != _CHUNK_INFO_NAMES or data_len != 8 * n:
+        return None
+    return position, sec * 1_000_000_000 + nsec, n, at + _CHUNK_INFO.size
+
+
 @dataclass(frozen=True)
 class _ChunkInfo:
     position: int
@@ -149,15 +176,22 @@ class Ros1IndexReader(IndexReader):
             at = data_end
         chunks: list[_ChunkInfo] = []
         for _ in range(n_chunks):
-            head, data_start, data_end = _record(index, at)
-            if head.get("op") != bytes([OP_CHUNK_INFO]) or _u32(head, "ver") != 1:
-                raise IndexUnusable("the index's chunk records are damaged or of an unknown version")
-            n = _u32(head, "count")
-            if data_end - data_start != 8 * n:
-                raise IndexUnusable("a chunk record is damaged")
+            usual = _usual_chunk_info(index, at)
+            if usual is not None:
+                position, start_ns, n, data_start = usual
+                data_end = data_start + 8 * n
+            else:  # another writer's order of the fields: parsed
+                head, data_start, data_end = _record(index, at)
+                if head.get("op") != bytes([OP_CHUNK_INFO]) or _u32(head, "ver") != 1:
+                    raise IndexUnusable("the index's chunk records are damaged or of an unknown version")
+                position, start_ns, n = _u64(head, "chunk_pos"), _time(head, "start_time"), _u32(head, "count")
+                if data_end - data_start != 8 * n:
+                    raise IndexUnusable("a chunk record is damaged")
+            if data_end > len(index):
+                raise IndexUnusable("a chunk record is cut short")
             pairs = struct.unpack_from(f"<{2 * n}I", index, data_start)
             counts = dict(zip(pairs[::2], pairs[1::2], strict=True))
-            chunks.append(_ChunkInfo(_u64(head, "chunk_pos"), _time(head, "start_time") if n else 0, counts))
+            chunks.append(_ChunkInfo(position, start_ns if n else 0, counts))
             at = data_end
         totals = dict.fromkeys(connections, 0)
         for chunk in chunks:
