@@ -12,6 +12,7 @@ import itertools
 import shutil
 import struct
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -225,16 +226,25 @@ def test_merged_reads_cover_every_range_once(pairs: list[tuple[int, int]], gap: 
 
 @given(st.lists(st.tuples(st.integers(0, 9_000), st.integers(0, 300)), max_size=40))
 def test_read_merged_reads_what_merged_reads(pairs: list[tuple[int, int]]) -> None:
-    """The numpy form of the merged reads: the same reads, and every range's bytes where it says."""
+    """The numpy form of the merged reads: a chunk's ranges read as ``merged`` reads them, never
+    merged with another chunk's, and every range's bytes where it says."""
     content = bytes(range(256)) * 40
-    ranges = [(lo, lo + n) for lo, n in pairs]
+    chunk = 3000  # the file's chunks: [0, 3000), [3000, 6000), ...; a record never leaves its chunk
+    ranges = [(lo, min(lo + n, (lo // chunk + 1) * chunk)) for lo, n in pairs]
+    of = [lo // chunk for lo, _ in ranges]
+    expected = sum(
+        stop - start
+        for k in set(of)
+        for start, stop, _ in merged([r for r, c in zip(ranges, of, strict=True) if c == k])
+    )
     with tempfile.NamedTemporaryFile() as f:
         f.write(content)
         f.flush()
         file = RandomFile(Path(f.name))
         try:
-            buffer, at = read_merged(file, np.array([lo for lo, _ in ranges]), np.array([hi for _, hi in ranges]))
-            assert file.bytes_read == sum(stop - start for start, stop, _ in merged(ranges))
+            lo, hi = np.array([lo for lo, _ in ranges]), np.array([hi for _, hi in ranges])
+            buffer, at = read_merged(file, lo, hi, np.array(of))
+            assert file.bytes_read == expected
         finally:
             file.close()
     assert len(buffer) == file.bytes_read
@@ -242,12 +252,13 @@ def test_read_merged_reads_what_merged_reads(pairs: list[tuple[int, int]]) -> No
         assert buffer[a : a + hi - lo] == content[lo:hi]
 
 
-@pytest.mark.parametrize("run", [1, 7, 100_000])
+@pytest.mark.parametrize("run", [1, 400, 700, 4096])
 def test_chunks_read_in_runs_give_what_the_library_gives(
     worlds: dict[bool, Path], tmp_path: Path, run: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Uncompressed chunks are read a run at a time (``RUN`` wanted messages): a chunk a run,
-    a few, or the whole bag at once give the same messages in the same order."""
+    two or three (this bag's chunks hold 310-370 wanted messages each), or the whole bag at
+    once give the same messages in the same order."""
     from marslgpr_data.bags import ros1_index
 
     monkeypatch.setattr(ros1_index, "RUN", run)
@@ -361,6 +372,76 @@ def test_ties_in_time_come_in_rosbags_order(tmp_path: Path) -> None:
     for topics in (["/a", "/b"], ["/b", "/a"]):
         fast, plain, fast_digest, plain_digest, path = _both([bag], topics)
         assert path == "index" and fast == plain and fast_digest == plain_digest, (topics, fast, plain)
+
+
+def _small_chunks_bag(path: Path, compression: str, damage: Callable[[bytes], bytes] = lambda chunk: chunk) -> None:
+    """A ROS1 bag of ``Int32`` messages on /a and /b, a few to a chunk, with equal times across
+    chunks and connections; each chunk's records pass through ``damage`` as they are written."""
+    from rosbags.rosbag1 import Writer
+
+    from marslgpr_data.bags.types import typestore
+
+    writer = Writer(path)
+    if compression == "lz4":
+        writer.set_compression(Writer.CompressionFormat.LZ4)
+    writer.chunk_threshold = 200
+    write = writer.compressor
+    writer.compressor = lambda chunk: write(damage(chunk))
+    with writer:
+        store = typestore(1)
+        a = writer.add_connection("/a", "std_msgs/msg/Int32", typestore=store)
+        b = writer.add_connection("/b", "std_msgs/msg/Int32", typestore=store)
+        for k in range(40):
+            writer.write(a if k % 3 else b, 1_000_000_000 + k // 2, _int32(k))
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_small_chunks_with_ties_give_what_the_library_gives(tmp_path: Path, compression: str) -> None:
+    bag = tmp_path / "small.bag"
+    _small_chunks_bag(bag, compression)
+    for topics in (["/a", "/b"], ["/b", "/a"]):
+        fast, plain, fast_digest, plain_digest, path = _both([bag], topics)
+        assert path == "index" and len(fast) == 40 and fast == plain and fast_digest == plain_digest
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+@pytest.mark.parametrize("damage", ["length runs into the next record", "time 1 ns late", "connections swapped"])
+def test_a_record_that_is_not_what_the_index_says_is_never_given(tmp_path: Path, compression: str, damage: str) -> None:
+    """A message record whose own length, time or connection disagrees with the index (a
+    chunk's bytes changed after its index was made; two records of one time that name each
+    other's connection): the index path stops, whether its chunk is read whole (lz4) or record
+    by record, and the bag goes to the library."""
+    done = []
+
+    def damaged(chunk: bytes) -> bytes:
+        data = bytearray(chunk)
+        for nsec in range(20):
+            times = [i + 5 for i in range(len(chunk)) if chunk.startswith(b"time=" + struct.pack("<II", 1, nsec), i)]
+            if done or not times:
+                continue
+            at = times[0]
+            if damage == "length runs into the next record":
+                struct.pack_into("<I", data, at + 8, struct.unpack_from("<I", data, at + 8)[0] + 1)
+            elif damage == "time 1 ns late":
+                struct.pack_into("<II", data, at, 1, nsec + 1)
+            elif len(times) == 2 and chunk[at - 13 : at - 9] != chunk[times[1] - 13 : times[1] - 9]:
+                # the conn field's value ends 4 bytes before the time field (its length, then "time=")
+                first, second = slice(at - 13, at - 9), slice(times[1] - 13, times[1] - 9)
+                data[first], data[second] = chunk[second], chunk[first]
+            else:
+                continue
+            done.append(nsec)
+        return bytes(data)
+
+    bag = tmp_path / "damaged.bag"
+    _small_chunks_bag(bag, compression, damaged)
+    assert len(done) == 1
+    reader = Ros1IndexReader(bag)
+    try:
+        with pytest.raises(IndexUnusable, match=r"not the one the index names|cut short"):
+            list(reader.messages([c.id for c in reader.connections]))
+    finally:
+        reader.close()
 
 
 def test_a_rosbag2_directory_is_read_as_its_metadata_lists_it(worlds: dict[bool, Path], tmp_path: Path) -> None:

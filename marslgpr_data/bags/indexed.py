@@ -165,17 +165,17 @@ def read_records(
     return buffers
 
 
-def read_merged(file: RandomFile, lo: np.ndarray, hi: np.ndarray) -> tuple[bytes, np.ndarray]:
+def read_merged(file: RandomFile, lo: np.ndarray, hi: np.ndarray, of: np.ndarray) -> tuple[bytes, np.ndarray]:
     """The byte ranges ``[lo, hi)`` of ``file`` as one buffer, and where each range begins in
-    it: ``read_records``' reads (ranges less than ``MERGE_GAP`` apart read at once), found with
-    numpy for many ranges at a time."""
+    it: ``read_records``' reads (ranges of one chunk, ``of``, less than ``MERGE_GAP`` apart read
+    at once), found with numpy for many ranges, of many chunks, at a time."""
     if not len(lo):
         return b"", np.zeros(0, dtype=np.int64)
     order = np.lexsort((hi, lo))
-    lo_sorted = lo[order]
+    lo_sorted, of_sorted = lo[order], of[order]
     stop = np.maximum.accumulate(hi[order])
     new = np.ones(len(order), dtype=bool)
-    new[1:] = lo_sorted[1:] - stop[:-1] >= MERGE_GAP
+    new[1:] = (lo_sorted[1:] - stop[:-1] >= MERGE_GAP) | (of_sorted[1:] != of_sorted[:-1])
     first = np.flatnonzero(new)
     read_lo, read_hi = lo_sorted[first], stop[np.append(first[1:] - 1, len(order) - 1)]
     parts = [file.read(a, b - a) for a, b in zip(read_lo.tolist(), read_hi.tolist(), strict=True)]

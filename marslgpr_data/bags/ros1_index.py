@@ -14,6 +14,7 @@ index against the chunk infos (the counts); a mismatch is ``IndexUnusable``, nev
 from __future__ import annotations
 
 import bz2
+import itertools
 import struct
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -280,6 +281,8 @@ class Ros1IndexReader(IndexReader):
         if any(offset >= uncompressed for _, _, offset in entries):
             raise IndexUnusable("a chunk's index points past the chunk's end")
         mine = [(t, cid, offset, i) for i, (cid, t, offset) in enumerate(entries) if cid in rank]
+        ends = sorted({*(offset for _, _, offset in entries), uncompressed})
+        stop = dict(itertools.pairwise(ends))  # a record runs to where the next one (or the chunk) begins
         if compression == "none":
             offsets = (offset for _, _, offset in entries)
             buffers = read_records(self.file, data_start, uncompressed, offsets, [o for _, _, o, _ in mine])
@@ -296,7 +299,10 @@ class Ros1IndexReader(IndexReader):
         if mine and min(m[0] for m in mine) < chunk.start_ns:
             raise IndexUnusable("a chunk holds messages before the start time the index gives it")
         key = seq << 32
-        return [(t, rank[cid], key | i, cid, _message(*buffers[offset], offset, cid, t)) for t, cid, offset, i in mine]
+        return [
+            (t, rank[cid], key | i, cid, _message(*_record_extent(buffers[offset], stop[offset]), offset, cid, t))
+            for t, cid, offset, i in mine
+        ]
 
     def _uncompressed_messages(
         self, run: list[tuple[int, _ChunkInfo]], heads: list[tuple[str, int, int, int]], rank: dict[int, int]
@@ -336,7 +342,7 @@ class Ros1IndexReader(IndexReader):
             raise IndexUnusable("a chunk holds messages before the start time the index gives it")
         extent = (keys[np.searchsorted(keys, where << 32 | offset, side="right")] & 0xFFFFFFFF) - offset
         lo = np.array([head[3] for head in heads], dtype=np.int64)[where] + offset
-        buffer, at = read_merged(self.file, lo, lo + extent)
+        buffer, at = read_merged(self.file, lo, lo + extent, where)
         # The usual record, as rosbag writes it: the 34 bytes before its time, then time and length.
         heads_at = at[:, None] + np.arange(46)
         quick = extent >= 46
@@ -365,6 +371,12 @@ class Ros1IndexReader(IndexReader):
                 strict=True,
             )
         )
+
+
+def _record_extent(read: tuple[bytes, int], stop: int) -> tuple[memoryview, int]:
+    """(a buffer read, the chunk offset where it begins) cut at ``stop``: where the record ends."""
+    buffer, base = read
+    return memoryview(buffer)[: stop - base], base
 
 
 def _index_size(chunk: _ChunkInfo) -> int:
@@ -420,15 +432,15 @@ def _message_header_start(cid: int) -> bytes:
     return b"\x26\x00\x00\x00\x04\x00\x00\x00op=\x02\x09\x00\x00\x00conn=" + _U32.pack(cid) + _TIME_FIELD
 
 
-def _message(buffer: bytes, base: int, offset: int, cid: int, time_ns: int) -> bytes:
+def _message(buffer: bytes | memoryview, base: int, offset: int, cid: int, time_ns: int) -> bytes:
     """The data of the message record at ``offset`` in the chunk, which is at ``offset - base``
-    in ``buffer``, checked against the index entry."""
+    in ``buffer`` (which ends where the record's extent does), checked against the index entry."""
     at = offset - base
     if buffer[at : at + 34] == _message_header_start(cid) and at + 46 <= len(buffer):  # the usual record
         sec, nsec, size = _TIME_SIZE.unpack_from(buffer, at + 34)
         end = at + 46 + size
         if sec * 1_000_000_000 + nsec == time_ns and end <= len(buffer):
-            return bytes(buffer[at + 46 : end])  # no copy of a bytes slice; a view would hold the chunk
+            return bytes(buffer[at + 46 : end])  # a copy: a view would hold the chunk
     fields, start, end = _record(buffer, at)
     if fields.get("op") == bytes([OP_CONNECTION]):  # some writers put the connection record first
         fields, start, end = _record(buffer, end)
