@@ -1,4 +1,4 @@
-"""Loader throughput over a full epoch, against one GPRFormer-sized training step.
+"""Loader throughput over a full epoch, against one training step of the paper's GPRFormer.
 
 On a directory of converted sequences (by default 35 synthetic 10-minute sequences, made with
 ``marslgpr-data synth ... -n 35 --duration 600`` and ``convert``), this measures windows per
@@ -103,7 +103,7 @@ def main() -> None:
         f"{len(dataset.sequences)} sequences ({args.split}), {len(dataset)} windows, "
         f"{os.cpu_count()} CPUs, torch {torch.__version__}"
     )
-    print(f"GPRFormer-sized step at batch {args.batch_size}: {step * 1000:.1f} ms (forward, backward, Adam, CPU)")
+    print(f"GPRFormer training step at batch {args.batch_size}: {step * 1000:.1f} ms (forward, backward, Adam, CPU)")
     print(f"{'workers':>7} {'fetch':>9} {'epoch':>7} {'windows/s':>10} {'ms/batch':>9} {'loader/step':>12}")
     for r in rows:
         per_batch = r["seconds"] / (r["windows"] / args.batch_size)
