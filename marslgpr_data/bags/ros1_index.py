@@ -225,20 +225,21 @@ class Ros1IndexReader(IndexReader):
             held += sum(chunk.counts.get(cid, 0) for cid in rank)
 
         def read(run: list[tuple[int, _ChunkInfo]]) -> list[Message]:
-            seq, chunk = run[0]
+            where = f"the chunks at {run[0][1].position} to {run[-1][1].position}"
             try:
                 heads = [self._chunk_head(c) for _, c in run]
                 if all(head[0] == "none" for head in heads):
                     return self._uncompressed_messages(run, heads, rank)
                 out: list[Message] = []
                 for (seq, chunk), head in zip(run, heads, strict=True):
+                    where = f"the chunk at {chunk.position}"
                     out += self._chunk_messages(chunk, head, seq, rank, following.get(seq))
                 return out
             except IndexUnusable:
                 raise
             except Exception as exc:  # a damaged chunk fails in a decompressor, in any way
                 why = f"{type(exc).__name__}: {exc}"
-                raise IndexUnusable(f"the chunk at {chunk.position} cannot be read ({why})") from None
+                raise IndexUnusable(f"{where} cannot be read ({why})") from None
 
         yield from in_time_order(runs, read)
 
