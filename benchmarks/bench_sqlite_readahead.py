@@ -10,9 +10,11 @@ run through apsw two ways:
   with ``POSIX_FADV_RANDOM`` (the kernel reads only the pages asked for), which also counts them.
 
 For each: wall time, ``read_bytes`` of ``/proc/self/io`` (what came from the disk), and for
-``exact`` the pages SQLite asked for; the ``dbstat`` page counts of the messages table (leaf,
-overflow) show what the minimum is. By default a fresh 2-minute synthetic sequence with cameras
-is written (``synth --format ros2-sqlite --cameras``, about 4.4 GB)::
+``exact`` the reads SQLite asked for (each of one page, and one of the file's header); the
+``dbstat`` sizes of the messages table's and its timestamp index's pages (interior, leaf,
+overflow) show what the minimum is. Each is also timed warm (the file in the page cache), where
+the difference between the two is the Python VFS's own cost a read. By default a fresh
+2-minute synthetic sequence with cameras is written (``synth --format ros2-sqlite --cameras``, about 4.4 GB)::
 
     python benchmarks/bench_sqlite_readahead.py            # or --db3 FILE
 """
@@ -101,9 +103,10 @@ def evict(path: Path) -> None:
         os.close(fd)
 
 
-def query(path: Path, vfs: str | None) -> tuple[int, float, int]:
-    """(messages, seconds, bytes read from the disk) of the converter's query, cold."""
-    evict(path)
+def query(path: Path, vfs: str | None, cold: bool) -> tuple[int, float, int]:
+    """(messages, seconds, bytes read from the disk) of the converter's query."""
+    if cold:
+        evict(path)
     before, start = read_bytes(), time.perf_counter()
     flags = apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI
     db = apsw.Connection(f"file:{path}?immutable=1", flags=flags, **({"vfs": vfs} if vfs else {}))
@@ -134,21 +137,29 @@ def main() -> None:
     db = apsw.Connection(f"file:{db3}?immutable=1", flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
     try:
         pages = dict(
-            db.execute("SELECT pagetype, sum(pgsize) FROM dbstat WHERE name = 'messages' GROUP BY pagetype").fetchall()
+            (
+                (f"{name} {kind}", nbytes)
+                for name, kind, nbytes in db.execute(
+                    "SELECT name, pagetype, sum(pgsize) FROM dbstat WHERE name IN ('messages', 'timestamp_idx')"
+                    " GROUP BY name, pagetype"
+                )
+            )
         )
     except apsw.SQLError:
         pages = {}
     db.close()
-    print(f"{db3}: {size / 1e9:.2f} GB; the messages table's pages, MB: ", end="")
+    print(f"{db3}: {size / 1e9:.2f} GB; pages, MB: ", end="")
     print(", ".join(f"{kind} {nbytes / 1e6:.1f}" for kind, nbytes in sorted(pages.items())) or "(no dbstat)")
     exact = ExactVFS()
-    print(f"{'how':<8}{'messages':>10}{'seconds':>9}{'read MB':>9}{'read %':>8}{'pages asked':>13}")
+    print(f"{'how':<8}{'cache':<6}{'messages':>10}{'seconds':>9}{'read MB':>9}{'read %':>8}{'reads asked':>13}")
     for _ in range(args.rounds):  # interleaved
-        for how in ("sqlite", "exact"):
-            exact.reads.clear()
-            n, seconds, nbytes = query(db3, "exact" if how == "exact" else None)
-            asked = f"{len(exact.reads):>13}" if how == "exact" else ""
-            print(f"{how:<8}{n:>10}{seconds:>9.3f}{nbytes / 1e6:>9.1f}{100 * nbytes / size:>7.2f}%{asked}")
+        for cache in ("cold", "warm"):
+            for how in ("sqlite", "exact"):
+                exact.reads.clear()
+                n, seconds, nbytes = query(db3, "exact" if how == "exact" else None, cache == "cold")
+                asked = f"{len(exact.reads):>13}" if how == "exact" else ""
+                line = f"{how:<8}{cache:<6}{n:>10}{seconds:>9.3f}{nbytes / 1e6:>9.1f}{100 * nbytes / size:>7.2f}%"
+                print(line + asked)
     print(f"read_ahead_kb of the disks: {', '.join(_read_ahead())}")
 
 

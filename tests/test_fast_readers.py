@@ -267,11 +267,13 @@ def test_chunks_read_in_runs_give_what_the_library_gives(
     assert path == "index" and len(fast) > 1000 and fast == plain and fast_digest == plain_digest
 
 
-def test_a_message_record_in_another_writers_field_order_is_parsed(
-    worlds: dict[bool, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("order", ["conn, op, time", "time, op, conn"])
+def test_a_message_record_in_another_writers_field_order_is_read(
+    worlds: dict[bool, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, order: str
 ) -> None:
-    """ROS's C++ writer may order a message record's fields otherwise (conn before op): the
-    quick check does not know the record, which is then parsed alone, to the same message."""
+    """ROS's C++ writer sorts a message record's fields by name (conn, op, time): the quick
+    check knows that order too. A record in any other order is parsed alone; both give the
+    same messages."""
     from marslgpr_data.bags import ros1_index
 
     _, bag = _sequence(worlds, "ros1", tmp_path)
@@ -288,12 +290,23 @@ def test_a_message_record_in_another_writers_field_order_is_parsed(
 
     monkeypatch.setattr(ros1_index, "_message", counted)
     op, conn = b"\x04\x00\x00\x00op=\x02", b"\x09\x00\x00\x00conn=" + struct.pack("<I", gpr)
-    usual = b"\x26\x00\x00\x00" + op + conn + b"\x0d\x00\x00\x00time="
+    time_field = b"\x0d\x00\x00\x00time="
+    usual = b"\x26\x00\x00\x00" + op + conn + time_field
     assert data.count(usual) > 10
-    bag.write_bytes(data.replace(usual, b"\x26\x00\x00\x00" + conn + op + b"\x0d\x00\x00\x00time=", 7))
+    if order == "conn, op, time":
+        data = data.replace(usual, b"\x26\x00\x00\x00" + conn + op + time_field, 7)
+    else:  # the time's value moves with its field: from where the usual header ends
+        at, moved = 0, 0
+        while moved < 7:
+            at = data.index(usual, at)
+            value = data[at + 34 : at + 42]
+            data = data[:at] + b"\x26\x00\x00\x00" + time_field + value + op + conn + data[at + 42 :]
+            at, moved = at + 42, moved + 1
+    bag.write_bytes(data)
     fast, plain, fast_digest, plain_digest, path = _both([bag], WANTED)
     assert path == "index" and fast == plain and fast_digest == plain_digest
-    assert parsed == [gpr] * 7  # the seven records, and only they, parsed alone
+    # the seven records parsed alone, and only they; none in the C++ writer's order
+    assert parsed == ([] if order == "conn, op, time" else [gpr] * 7)
 
 
 @given(st.lists(st.lists(st.integers(0, 1000), min_size=1, max_size=8), max_size=8))
@@ -555,9 +568,13 @@ def test_the_files_of_a_rosbag2_directory_come_from_its_metadata() -> None:
     assert _listed_files("rosbag2_bagfile_information:\n  relative_file_paths: [a.mcap]\n") == []
 
 
-def test_chunk_infos_in_another_writers_field_order_are_parsed(worlds: dict[bool, Path], tmp_path: Path) -> None:
+@pytest.mark.parametrize("order", ["sorted by name", "reverse"])
+def test_chunk_infos_in_another_writers_field_order_are_read(
+    worlds: dict[bool, Path], tmp_path: Path, order: str
+) -> None:
     """The index section's chunk-info records with their header fields sorted by name (as ROS's
-    C++ writer may write them) are parsed field by field, to the same chunks and messages."""
+    C++ writer writes them: read by the quick path too) or in reverse order (parsed field by
+    field) give the same chunks and messages."""
     from marslgpr_data.bags.ros1_index import _fields, _usual_chunk_info
 
     _, bag = _sequence(worlds, "ros1", tmp_path)
@@ -568,13 +585,14 @@ def test_chunk_infos_in_another_writers_field_order_are_parsed(worlds: dict[bool
     while at < len(data):
         head, start, end = _record(data, at)
         if head["op"] == b"\x06":
-            assert _usual_chunk_info(bytes(data), at) is not None
+            before = _usual_chunk_info(bytes(data), at)
+            assert before is not None
             fields = _fields(memoryview(data)[at + 4 : start - 4])
             data[at + 4 : start - 4] = b"".join(
                 struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
-                for name, value in sorted(fields.items())
+                for name, value in sorted(fields.items(), reverse=order == "reverse")
             )
-            assert _usual_chunk_info(bytes(data), at) is None
+            assert _usual_chunk_info(bytes(data), at) == (before if order == "sorted by name" else None)
             resorted += 1
         at = end
     bag.write_bytes(bytes(data))
@@ -583,8 +601,9 @@ def test_chunk_infos_in_another_writers_field_order_are_parsed(worlds: dict[bool
 
 
 def test_index_records_in_another_writers_field_order_are_parsed() -> None:
-    """rosbags writes op, ver, conn, count (read by the fast path); ROS's C++ writer sorts the
-    fields by name (conn, count, op, ver), which the generic parser reads the same."""
+    """rosbags writes op, ver, conn, count; ROS's C++ writer sorts the fields by name (conn,
+    count, op, ver): both are read by the quick path, and any other order by the generic parser,
+    the same."""
     from marslgpr_data.bags.ros1_index import _ChunkInfo, _index_entries
 
     def field(name: str, value: bytes) -> bytes:
@@ -592,11 +611,11 @@ def test_index_records_in_another_writers_field_order_are_parsed() -> None:
 
     entries = struct.pack("<III", 5, 6, 100) + struct.pack("<III", 5, 7, 200)
     u32 = lambda v: struct.pack("<I", v)  # noqa: E731
-    orders = [("op", "ver", "conn", "count"), ("conn", "count", "op", "ver")]
+    orders = [("op", "ver", "conn", "count"), ("conn", "count", "op", "ver"), ("ver", "op", "count", "conn")]
     values = {"op": b"\x04", "ver": u32(1), "conn": u32(3), "count": u32(2)}
     parsed = []
     for order in orders:
         header = b"".join(field(name, values[name]) for name in order)
         block = struct.pack("<I", len(header)) + header + struct.pack("<I", len(entries)) + entries
         parsed.append(_index_entries(_ChunkInfo(0, 0, {3: 2}), block))
-    assert parsed[0] == parsed[1] == [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]
+    assert parsed[0] == parsed[1] == parsed[2] == [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]

@@ -107,8 +107,9 @@ def _record(buffer: bytes | memoryview, at: int) -> tuple[dict[str, bytes], int,
 
 
 _CHUNK_INFO = struct.Struct("<I12s12s10sQ15sII13s8s10sII")
-"""A chunk-info record as rosbag writes it: the header's length (100); its fields op, ver,
-chunk_pos, start_time, end_time and count, each a length, ``name=`` and the value; the data's length."""
+"""A chunk-info record as the rosbags library writes it: the header's length (100); its fields
+op, ver, chunk_pos, start_time, end_time and count, each a length, ``name=`` and the value; the
+data's length."""
 _CHUNK_INFO_NAMES = (
     100,
     b"\x04\x00\x00\x00op=\x06\x08\x00\x00\x00",
@@ -118,19 +119,37 @@ _CHUNK_INFO_NAMES = (
     b"\x11\x00\x00\x00end_time=",
     b"\x0a\x00\x00\x00count=",
 )
+_CHUNK_INFO_SORTED = struct.Struct("<I14sQ10sI13s8s8s15sII12sI")
+"""The same as ROS's C++ writer (``rosbag record``) writes it, its fields sorted by name:
+chunk_pos, count, end_time, op, start_time, ver."""
+_CHUNK_INFO_SORTED_NAMES = (
+    100,
+    b"\x12\x00\x00\x00chunk_pos=",
+    b"\x0a\x00\x00\x00count=",
+    b"\x11\x00\x00\x00end_time=",
+    b"\x04\x00\x00\x00op=\x06",
+    b"\x13\x00\x00\x00start_time=",
+    b"\x08\x00\x00\x00ver=\x01\x00\x00\x00",
+)
 
 
 def _usual_chunk_info(index: bytes, at: int) -> tuple[int, int, int, int] | None:
     """(chunk position, start time, connections, where the data starts) of the chunk-info
-    record at ``at``, if it is laid out as rosbag writes it; else None (parse it field by field)."""
+    record at ``at``, if it is laid out as the rosbags library or ROS's C++ writer lays it out;
+    else None (parse it field by field)."""
     if at + _CHUNK_INFO.size > len(index):
         return None
     size, op_ver, ver_pos, pos, position, start, sec, nsec, end, _, count, n, data_len = _CHUNK_INFO.unpack_from(
         index, at
     )
-    if (size, op_ver, ver_pos, pos, start, end, count) != _CHUNK_INFO_NAMES or data_len != 8 * n:
-        return None
-    return position, sec * 1_000_000_000 + nsec, n, at + _CHUNK_INFO.size
+    if (size, op_ver, ver_pos, pos, start, end, count) == _CHUNK_INFO_NAMES and data_len == 8 * n:
+        return position, sec * 1_000_000_000 + nsec, n, at + _CHUNK_INFO.size
+    size, pos, position, count, n, end, _, op, start, sec, nsec, ver, data_len = _CHUNK_INFO_SORTED.unpack_from(
+        index, at
+    )
+    if (size, pos, count, end, op, start, ver) == _CHUNK_INFO_SORTED_NAMES and data_len == 8 * n:
+        return position, sec * 1_000_000_000 + nsec, n, at + _CHUNK_INFO_SORTED.size
+    return None
 
 
 @dataclass(frozen=True)
@@ -225,7 +244,8 @@ class Ros1IndexReader(IndexReader):
             held += sum(chunk.counts.get(cid, 0) for cid in rank)
 
         def read(run: list[tuple[int, _ChunkInfo]]) -> list[Message]:
-            where = f"the chunks at {run[0][1].position} to {run[-1][1].position}"
+            first, last = run[0][1].position, run[-1][1].position
+            where = f"the chunk at {first}" if len(run) == 1 else f"one of {len(run)} chunks, {first} to {last} in time"
             try:
                 heads = [self._chunk_head(c) for _, c in run]
                 if all(head[0] == "none" for head in heads):
@@ -344,12 +364,17 @@ class Ros1IndexReader(IndexReader):
         extent = (keys[np.searchsorted(keys, where << 32 | offset, side="right")] & 0xFFFFFFFF) - offset
         lo = np.array([head[3] for head in heads], dtype=np.int64)[where] + offset
         buffer, at = read_merged(self.file, lo, lo + extent, where)
-        # The usual record, as rosbag writes it: the 34 bytes before its time, then time and length.
+        # The usual records (the rosbags library's field order, or the C++ writer's): 34 bytes,
+        # then the time and the data's length.
         heads_at = at[:, None] + np.arange(46)
         quick = extent >= 46
         record = np.frombuffer(buffer, dtype=np.uint8)[np.where(quick[:, None], heads_at, 0)]
-        expected = np.frombuffer(b"".join(_message_header_start(int(c)) for c in ids), dtype=np.uint8)
-        quick &= (record[:, :34] == expected.reshape(len(ids), 34)[np.searchsorted(ids, cid)]).all(axis=1)
+        row = np.searchsorted(ids, cid)
+        known = np.zeros(len(cid), dtype=bool)
+        for layout in (0, 1):
+            expected = np.frombuffer(b"".join(_message_header_starts(int(c))[layout] for c in ids), dtype=np.uint8)
+            known |= (record[:, :34] == expected.reshape(len(ids), 34)[row]).all(axis=1)
+        quick &= known
         sec, nsec, size = record[:, 34:46].copy().view("<u4").T.astype(np.int64)
         quick &= (sec * 1_000_000_000 + nsec == time_ns) & (46 + size <= extent)
         data = [
@@ -398,6 +423,16 @@ def _index_spans(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int
             end = start + _U32.unpack_from(block, pos + 51)[0]
             if end > len(block):
                 raise IndexUnusable("a chunk's index records are cut short")
+        elif (
+            block[pos : pos + 13] == _INDEX_HEAD_SORTED
+            and block[pos + 17 : pos + 27] == _COUNT_FIELD
+            and (block[pos + 31 : pos + 51] == _INDEX_TAIL_SORTED)
+        ):  # ROS's C++ writer: the fields sorted by name (conn, count, op, ver)
+            (cid,), (count,) = _U32.unpack_from(block, pos + 13), _U32.unpack_from(block, pos + 27)
+            start = pos + 55
+            end = start + _U32.unpack_from(block, pos + 51)[0]
+            if end > len(block):
+                raise IndexUnusable("a chunk's index records are cut short")
         else:  # another writer's order of the fields: parsed
             fields, start, end = _record(block, pos)
             if fields.get("op") != bytes([OP_INDEX_DATA]) or _u32(fields, "ver") != 1:
@@ -421,23 +456,27 @@ def _index_entries(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[i
 
 _INDEX_HEAD = b"\x2f\x00\x00\x00\x04\x00\x00\x00op=\x04\x08\x00\x00\x00ver=\x01\x00\x00\x00\x09\x00\x00\x00conn="
 _COUNT_FIELD = b"\x0a\x00\x00\x00count="
+_INDEX_HEAD_SORTED = b"\x2f\x00\x00\x00\x09\x00\x00\x00conn="
+_INDEX_TAIL_SORTED = b"\x04\x00\x00\x00op=\x04\x08\x00\x00\x00ver=\x01\x00\x00\x00"
 _TIME_FIELD = b"\x0d\x00\x00\x00time="
 _TIME_SIZE = struct.Struct("<III")
 """A message record's time (sec, nsec) and data length, after the header's other fields."""
 
 
 @cache
-def _message_header_start(cid: int) -> bytes:
-    """What a message record of connection ``cid`` starts with as rosbag writes it: the header's
-    length (38), its op field and its conn field; the time field follows."""
-    return b"\x26\x00\x00\x00\x04\x00\x00\x00op=\x02\x09\x00\x00\x00conn=" + _U32.pack(cid) + _TIME_FIELD
+def _message_header_starts(cid: int) -> tuple[bytes, bytes]:
+    """What a message record of connection ``cid`` starts with: the header's length (38), then
+    its op and conn fields as the rosbags library orders them, or conn and op as ROS's C++
+    writer does (sorted by name); the time field follows either way, at byte 34."""
+    op, conn = b"\x04\x00\x00\x00op=\x02", b"\x09\x00\x00\x00conn=" + _U32.pack(cid)
+    return b"\x26\x00\x00\x00" + op + conn + _TIME_FIELD, b"\x26\x00\x00\x00" + conn + op + _TIME_FIELD
 
 
 def _message(buffer: bytes | memoryview, base: int, offset: int, cid: int, time_ns: int) -> bytes:
     """The data of the message record at ``offset`` in the chunk, which is at ``offset - base``
     in ``buffer`` (which ends where the record's extent does), checked against the index entry."""
     at = offset - base
-    if buffer[at : at + 34] == _message_header_start(cid) and at + 46 <= len(buffer):  # the usual record
+    if bytes(buffer[at : at + 34]) in _message_header_starts(cid) and at + 46 <= len(buffer):  # the usual record
         sec, nsec, size = _TIME_SIZE.unpack_from(buffer, at + 34)
         end = at + 46 + size
         if sec * 1_000_000_000 + nsec == time_ns and end <= len(buffer):
