@@ -86,9 +86,14 @@ def main() -> None:
     rewritten, counts = sorted_fields(bag.read_bytes())
     copy.write_bytes(rewritten)
     print(f"{bag} ({bag.stat().st_size / 1e9:.2f} GB); rewritten in the copy: {counts}")
+    if not all(counts.values()):
+        sys.exit(f"{bag}: not a bag as the rosbags library writes it (nothing to rewrite: {counts})")
+    digests = []
     for name, path in (("rosbags library's order", bag), ("C++ writer's order", copy)):
         seconds, digest, reader = read_stage(path, poses, args.repeat)
+        digests.append(digest)
         print(f"{name:<24} read stage {seconds:.3f} s (best of {args.repeat})  {reader}  digest {digest[:16]}")
+    print("the same messages in both: " + ("yes" if digests[0] == digests[1] else "NO (the digests differ)"))
     shutil.rmtree(args.scratch / "cxx", ignore_errors=True)
 
 

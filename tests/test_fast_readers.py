@@ -600,10 +600,11 @@ def test_chunk_infos_in_another_writers_field_order_are_read(
     assert resorted > 5 and path == "index" and fast == plain and fast_digest == plain_digest
 
 
-def test_index_records_in_another_writers_field_order_are_parsed() -> None:
+def test_index_records_in_another_writers_field_order_are_parsed(monkeypatch: pytest.MonkeyPatch) -> None:
     """rosbags writes op, ver, conn, count; ROS's C++ writer sorts the fields by name (conn,
     count, op, ver): both are read by the quick path, and any other order by the generic parser,
     the same."""
+    from marslgpr_data.bags import ros1_index
     from marslgpr_data.bags.ros1_index import _ChunkInfo, _index_entries
 
     def field(name: str, value: bytes) -> bytes:
@@ -613,9 +614,35 @@ def test_index_records_in_another_writers_field_order_are_parsed() -> None:
     u32 = lambda v: struct.pack("<I", v)  # noqa: E731
     orders = [("op", "ver", "conn", "count"), ("conn", "count", "op", "ver"), ("ver", "op", "count", "conn")]
     values = {"op": b"\x04", "ver": u32(1), "conn": u32(3), "count": u32(2)}
-    parsed = []
+    parsed, slow = [], []
+    parse = ros1_index._record
+    monkeypatch.setattr(ros1_index, "_record", lambda *args: slow.append(args[1]) or parse(*args))
     for order in orders:
         header = b"".join(field(name, values[name]) for name in order)
         block = struct.pack("<I", len(header)) + header + struct.pack("<I", len(entries)) + entries
-        parsed.append(_index_entries(_ChunkInfo(0, 0, {3: 2}), block))
-    assert parsed[0] == parsed[1] == parsed[2] == [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]
+        before = len(slow)
+        parsed.append((_index_entries(_ChunkInfo(0, 0, {3: 2}), block), len(slow) - before))
+    expected = [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]
+    assert parsed == [(expected, 0), (expected, 0), (expected, 1)]  # the third order alone is parsed
+
+
+@pytest.mark.parametrize("order", ["op, conn, time", "conn, op, time", "time, op, conn"])
+def test_a_message_record_is_read_quickly_in_either_writers_order(order: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``_message`` (the path of compressed chunks) takes the rosbags library's and the C++
+    writer's field order without the field parser, any other order with it, to the same data."""
+    from marslgpr_data.bags import ros1_index
+
+    fields = {
+        "op": b"\x04\x00\x00\x00op=\x02",
+        "conn": b"\x09\x00\x00\x00conn=" + struct.pack("<I", 5),
+        "time": b"\x0d\x00\x00\x00time=" + struct.pack("<II", 1, 7),
+    }
+    header = b"".join(fields[name] for name in order.split(", "))
+    record = struct.pack("<I", len(header)) + header + struct.pack("<I", 3) + b"abc"
+    slow: list[int] = []
+    parse = ros1_index._record
+    monkeypatch.setattr(ros1_index, "_record", lambda *args: slow.append(args[1]) or parse(*args))
+    assert ros1_index._message(b"xx" + record, 0, 2, 5, 1_000_000_007) == b"abc"
+    assert slow == ([2] if order == "time, op, conn" else [])
+    with pytest.raises(IndexUnusable, match="not the one the index names"):
+        ros1_index._message(b"xx" + record, 0, 2, 6, 1_000_000_007)

@@ -417,6 +417,8 @@ def _index_spans(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int
     spans: list[tuple[int, int, int]] = []
     pos = 0
     for _ in chunk.counts:
+        if pos + 55 > len(block):
+            raise IndexUnusable("a chunk's index records are cut short")
         if block[pos : pos + 33] == _INDEX_HEAD and block[pos + 37 : pos + 47] == _COUNT_FIELD:
             (cid,), (count,) = _U32.unpack_from(block, pos + 33), _U32.unpack_from(block, pos + 47)
             start = pos + 55  # rosbags' 47-byte header (op, ver, conn, count) and the data length
