@@ -385,7 +385,7 @@ class Ros1IndexReader(IndexReader):
         ]
         seqs = np.array([seq for seq, _ in run], dtype=np.int64)
         key = seqs[where] << 32 | number
-        by_rank = np.array([rank[c] for c in ids.tolist()], dtype=np.int64)[np.searchsorted(ids, cid)]
+        by_rank = np.array([rank[c] for c in ids.tolist()], dtype=np.int64)[row]
         order = np.lexsort((key, by_rank, time_ns))
         return list(
             zip(
@@ -419,18 +419,20 @@ def _index_spans(chunk: _ChunkInfo, block: bytes | memoryview) -> list[tuple[int
     for _ in chunk.counts:
         if pos + 55 > len(block):
             raise IndexUnusable("a chunk's index records are cut short")
+        # A 47-byte header as the rosbags library writes it (op, ver, conn, count) or as ROS's C++
+        # writer does (sorted by name: conn, count, op, ver), then the data's length.
         if block[pos : pos + 33] == _INDEX_HEAD and block[pos + 37 : pos + 47] == _COUNT_FIELD:
-            (cid,), (count,) = _U32.unpack_from(block, pos + 33), _U32.unpack_from(block, pos + 47)
-            start = pos + 55  # rosbags' 47-byte header (op, ver, conn, count) and the data length
-            end = start + _U32.unpack_from(block, pos + 51)[0]
-            if end > len(block):
-                raise IndexUnusable("a chunk's index records are cut short")
+            at_conn, at_count = pos + 33, pos + 47
         elif (
             block[pos : pos + 13] == _INDEX_HEAD_SORTED
             and block[pos + 17 : pos + 27] == _COUNT_FIELD
-            and (block[pos + 31 : pos + 51] == _INDEX_TAIL_SORTED)
-        ):  # ROS's C++ writer: the fields sorted by name (conn, count, op, ver)
-            (cid,), (count,) = _U32.unpack_from(block, pos + 13), _U32.unpack_from(block, pos + 27)
+            and block[pos + 31 : pos + 51] == _INDEX_TAIL_SORTED
+        ):
+            at_conn, at_count = pos + 13, pos + 27
+        else:
+            at_conn = at_count = None
+        if at_conn is not None:
+            (cid,), (count,) = _U32.unpack_from(block, at_conn), _U32.unpack_from(block, at_count)
             start = pos + 55
             end = start + _U32.unpack_from(block, pos + 51)[0]
             if end > len(block):
