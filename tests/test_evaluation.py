@@ -163,6 +163,21 @@ def test_the_markdown_holds_every_row_and_column(tiny: dict[str, Path]) -> None:
     assert "Calibration" not in text
 
 
+def test_the_drift_is_where_each_distance_ends(tiny: dict[str, Path]) -> None:
+    # Wheels: 5 mm short over s-a's 0.5 m (-1 %), 8 mm long over s-b's 0.2 m (+4 %).
+    table = displacement_table(hand_rows(), tiny, site_of={"s-b": "clay"})
+    assert table.drift(WHEELS, "s-a") == pytest.approx(-0.01) and table.drift(WHEELS, "s-b") == pytest.approx(0.04)
+    assert math.isnan(table.drift(GPRFORMER, "s-b"))
+    drift = table.to_markdown().split("## Distance at the end (% of the distance driven)")[1].split("## ")[0]
+    assert "| Method | s-a (sand) | s-b (clay) |" in drift
+    # The least in size is bold: GPRFormer's 0 on s-a, the wheels' +4.0 on s-b (the oracle never).
+    assert "| Wheel encoders | -1.0 | **+4.0** |" in drift
+    assert "| GPRFormer | **0.0** | - |" in drift
+    assert "| Oracle (floor) | 0.0 | 0.0 |" in drift
+    with pytest.raises(ParameterError, match="method"):
+        table.drift("nobody", "s-a")
+
+
 def test_the_published_figures_are_the_papers_and_stand_apart(tiny: dict[str, Path]) -> None:
     text = displacement_table(hand_rows(), tiny, site_of={"s-b": "clay"}).to_markdown()
     ours, published = text.split("## Published (paper): real data, for reference")
@@ -206,6 +221,11 @@ def test_the_csv_holds_every_figure(tiny: dict[str, Path]) -> None:
         for column, expected in (("s-a (sand)", figures["s-a"]), ("s-b (clay)", figures["s-b"]), (ALL, figures[ALL])):
             assert float(got[(key, WHEELS, column)]["rmse_mm"]) == pytest.approx(expected)
     assert got[("cumulative", GPRFORMER, "s-b (clay)")]["rmse_mm"] == ""
+    assert float(got[("cumulative", WHEELS, "s-b (clay)")]["drift_percent"]) == pytest.approx(4.0)
+    # A drift on the cumulative table's lines of one sequence only.
+    assert (
+        got[("cumulative", WHEELS, ALL)]["drift_percent"] == got[("step", WHEELS, "s-a (sand)")]["drift_percent"] == ""
+    )
     assert got[("cumulative", GPRFORMER, ALL)]["complete"] == "False"
     assert got[("step", WHEELS, "clay")]["sequences"] == "s-b" and got[("step", WHEELS, ALL)]["steps"] == "9"
     paper = [line for line in lines if line["source"].startswith("paper")]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,8 @@ def test_the_metric_scores_only_steps_the_reference_covers_and_pools_by_site() -
     # The cumulative error grows 1 mm a step: 1, 2, 3, 4 mm, so its RMSE is sqrt(30 / 4).
     assert result.cumulative_rmse_mm == pytest.approx(np.sqrt(30 / 4))
     assert result.final_error_mm == pytest.approx(-4.0)
+    # 4 mm short over the 0.4 m driven: 1 % short.
+    assert result.distance_m == pytest.approx(0.4) and result.drift == pytest.approx(-0.01)
     exact = metric.process("b", starts, np.full(4, 0.2), reference)
     assert exact.step_rmse_mm == pytest.approx(0.0, abs=1e-9) and exact.cumulative_rmse_mm == pytest.approx(
         0.0, abs=1e-9
@@ -73,6 +76,10 @@ def test_the_metric_scores_only_steps_the_reference_covers_and_pools_by_site() -
     assert pooled["sand"].cumulative_rmse_mm == pytest.approx(np.sqrt(30 / 8))
     by_name = aggregate([result, exact], group_of=lambda name: name)
     assert by_name["a"].cumulative_rmse_mm == pytest.approx(result.cumulative_rmse_mm)
+    backwards = metric.process("c", starts, np.full(4, -0.198), -reference)  # ends 4 mm ahead: short, backwards
+    assert backwards.distance_m == pytest.approx(0.4) and backwards.drift == pytest.approx(0.01)
+    still = metric.process("d", starts, np.zeros(4), np.where(np.isnan(reference), np.nan, 0.0))
+    assert math.isnan(still.drift) and still.final_error_mm == 0.0
     assert result.to_dict()["steps"] == 4 and pooled["sand"].to_dict()["sequences"] == ["a", "b"]
 
 

@@ -4,7 +4,8 @@
 wheels, Wick.*, GPRFormer, the oracle, a user's model) on each test sequence, as the paper's
 Table II does: one column per test sequence (named with its site), one row per method, the
 RMSE of the cumulative displacement in millimetres; then the sequences pooled per site and
-over the whole test split (``metrics.aggregate``), and the per-step RMSE as a second table. The
+over the whole test split (``metrics.aggregate``), and the per-step RMSE as a second table;
+then, per sequence, where each row's distance ends (its drift, a bias of scale). The
 reference is each file's ``aligned/displacement``, read through ``h5.open_sequence``.
 
 The result, a ``DisplacementTable``, writes ``displacement.md`` (our tables, the calibration of
@@ -54,6 +55,7 @@ the metric's floor, not a method: it is never marked best."""
 ALL = "all test"
 """The column of every test sequence pooled."""
 TABLES = {"cumulative": "Cumulative displacement RMSE (mm)", "step": "Per-step displacement RMSE (mm)"}
+DRIFT = "Distance at the end (% of the distance driven)"
 
 
 @dataclass(frozen=True)
@@ -183,7 +185,8 @@ class DisplacementTable:
         return min(values) if values else math.nan
 
     def to_markdown(self) -> str:
-        """Our two tables, the calibration (when a row predicts variances), then the paper's figures."""
+        """Our two tables, the drift, the calibration (when a row predicts variances), then the
+        paper's figures."""
         out = []
         columns = self.columns
         for table, title in TABLES.items():
@@ -211,10 +214,45 @@ class DisplacementTable:
             if marked:
                 notes.append("†: pooled over only the column's sequences that the row has predictions for.")
             out += [" ".join(notes), ""]
+        out += self._drift_markdown()
         if self.calibration:
             out += _calibration_markdown(self.calibration)
         out += published_markdown()
         return "\n".join(out).rstrip() + "\n"
+
+    def drift(self, method: str, sequence: str) -> float:
+        """Where ``method``'s cumulative displacement ends on ``sequence``, as a share of the
+        distance driven (``DisplacementResult.drift``); NaN where the row has no predictions there."""
+        if method not in self.results:
+            raise ParameterError("method", f"{method!r} is not a row of the table ({', '.join(self.methods)})")
+        result = self.results[method].get(sequence)
+        return result.drift if result is not None else math.nan
+
+    def _drift_markdown(self) -> list[str]:
+        out = [f"## {DRIFT}", ""]
+        out.append("| Method | " + " | ".join(s.label for s in self.sequences) + " |")
+        out.append("|---|" + "---:|" * len(self.sequences))
+        least = {}
+        for s in self.sequences:
+            drifts = [abs(self.drift(m, s.name)) for m in self.methods if m != ORACLE]
+            least[s.name] = min((d for d in drifts if math.isfinite(d)), default=math.nan)
+        for method in self.methods:
+            cells = []
+            for s in self.sequences:
+                value = self.drift(method, s.name)
+                text = _percent(value)
+                if method != ORACLE and abs(value) == least[s.name]:
+                    text = f"**{text}**"
+                cells.append(text)
+            out.append(f"| {method} | " + " | ".join(cells) + " |")
+        out += [
+            "",
+            "How far each row's cumulative displacement ends from the reference's, as a share of the "
+            "distance driven (+: ahead of it, so too long when driving forwards). A bias of scale shows "
+            "here; the cumulative RMSE adds it up over the sequence. Bold: the least, in size.",
+            "",
+        ]
+        return out
 
     def records(self) -> list[dict[str, object]]:
         """One dict per figure, ours then the paper's: what ``to_csv`` writes."""
@@ -235,6 +273,7 @@ class DisplacementTable:
                             "steps": cell.steps,
                             "rmse_mm": cell.rmse_mm if math.isfinite(cell.rmse_mm) else "",
                             "complete": cell.complete,
+                            "drift_percent": _drift_percent(self, table, method, column),
                         }
                     )
         for published in PUBLISHED:
@@ -252,6 +291,7 @@ class DisplacementTable:
                             "steps": "",
                             "rmse_mm": "" if value is None else value,
                             "complete": value is not None,
+                            "drift_percent": "",
                         }
                     )
         return lines
@@ -323,6 +363,21 @@ def records_csv(records: Sequence[Mapping[str, object]]) -> str:
     writer.writeheader()
     writer.writerows(records)
     return buffer.getvalue()
+
+
+def _drift_percent(table: DisplacementTable, name: str, method: str, column: Column) -> float | str:
+    """The CSV's ``drift_percent``: on the cumulative table's lines of one sequence only."""
+    if name != "cumulative" or column.kind != "sequence":
+        return ""
+    value = table.drift(method, column.sequences[0])
+    return 100 * value if math.isfinite(value) else ""
+
+
+def _percent(share: float) -> str:
+    if not math.isfinite(share):
+        return "-"
+    text = f"{100 * share:+.1f}"
+    return "0.0" if text in ("+0.0", "-0.0") else text
 
 
 def _mm(value: float) -> str:

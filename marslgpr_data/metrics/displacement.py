@@ -90,6 +90,20 @@ class DisplacementResult:
         """How far the estimated distance is off at the last evaluated step."""
         return float(self.cumulative_error[-1] * MM_PER_M) if self.count else float("nan")
 
+    @property
+    def distance_m(self) -> float:
+        """How far the reference moved over the evaluated steps, forwards and backwards alike."""
+        return float(np.abs(self.reference).sum())
+
+    @property
+    def drift(self) -> float:
+        """The final error as a share of ``distance_m``: 0.05 where the cumulative displacement
+        ends 5 % of the distance driven ahead of the reference (5 % long, driving forwards). A
+        bias of scale shows here, and the cumulative RMSE adds it up over the sequence. NaN
+        where the reference did not move."""
+        distance = self.distance_m
+        return self.final_error_mm / MM_PER_M / distance if self.count and distance > 0 else float("nan")
+
     def to_dict(self) -> dict[str, float | int | str]:
         return {
             "sequence": self.sequence,
@@ -97,6 +111,8 @@ class DisplacementResult:
             "step_rmse_mm": self.step_rmse_mm,
             "cumulative_rmse_mm": self.cumulative_rmse_mm,
             "final_error_mm": self.final_error_mm,
+            "distance_m": self.distance_m,
+            "drift": self.drift,
         }
 
 
