@@ -6,7 +6,8 @@ drift into what its steps of each size contributed: slow steps (up to 8 cm betwe
 traces, where two traces still share much), middling ones (8 to 15 cm) and fast ones (over
 15 cm, beyond which two synthetic traces share nothing: ``bench_decorrelation.py``). The three
 parts add up to the drift. A model that leans on the training mean reads slow steps long and
-fast ones short, and a sequence's drift is then set by how much of it was driven fast.
+fast ones short, and a sequence's drift is the net of the two: it depends on the site (how
+little its B-scans hold) as much as on how much of the sequence was driven fast.
 
 For every run it predicts the test split with each kept checkpoint (``--checkpoints``; by
 default the last only), so that two consecutive epochs of one run can be compared; with
@@ -34,8 +35,9 @@ from marslgpr_data.baselines.runs import open_run
 from marslgpr_data.datasets.sequence_dataset import converted_sequences
 from marslgpr_data.metrics import DisplacementMetric, DisplacementResult
 
-BANDS = (("slow", 0.0, 0.08), ("middling", 0.08, 0.15), ("fast", 0.15, np.inf))
-"""Step sizes (m between stacked traces): each band is (lower, upper]."""
+BANDS = (("slow", -np.inf, 0.08), ("middling", 0.08, 0.15), ("fast", 0.15, np.inf))
+"""Step sizes (m between stacked traces): each band is (lower, upper], so a step standing
+still is slow."""
 
 
 def split_drift(result: DisplacementResult) -> dict[str, float]:
@@ -43,10 +45,12 @@ def split_drift(result: DisplacementResult) -> dict[str, float]:
     size = np.abs(result.reference)
     error = result.estimate - result.reference
     distance = result.distance_m
-    out = {"drift": result.drift, "fast_steps": float(np.mean(size > BANDS[-1][1]))}
+    out = {"drift": result.drift}
     for name, low, high in BANDS:
-        band = (size > low) & (size <= high) if low > 0 else size <= high
+        band = (size > low) & (size <= high)
         out[name] = float(error[band].sum() / distance)
+        if name == "fast":
+            out["fast_steps"] = float(band.mean())
     return out
 
 
@@ -90,14 +94,17 @@ def main() -> None:
 
     known = converted_sequences(args.data)
     tests = {name: read_test_sequence(path) for name, (path, split) in known.items() if split == args.split}
-    print("| run, epoch | sequence | cumulative mm | per step mm | fast steps % | drift % | slow | middling | fast |")
+    print(
+        "| run, epoch | sequence | cumulative mm | per step mm | fast steps % | drift % | from slow steps | from middling | from fast |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     results: dict[str, object] = {}
     last: list[list[WindowPredictions]] = []
     for path in args.runs:
         run = open_run(path)
-        epochs = run.finished_epochs() if args.checkpoints else [run.last_epoch()]
-        kept = [e for e in epochs if run.checkpoint_path(e).is_file()]
+        kept = run.finished_epochs() if args.checkpoints else run.finished_epochs()[-1:]
+        if not kept:
+            raise SystemExit(f"{path}: has no checkpoint to predict with")
         for epoch in kept:
             net = load_model(run, epoch)
             predictions = predict(net, dataset_for(net, str(args.data), args.split))
@@ -106,7 +113,9 @@ def main() -> None:
             print_rows(label, scored)
             if epoch == kept[-1] and run.kind.name == "gprformer":
                 last.append(predictions)
-    if args.ensemble and len(last) > 1:
+    if args.ensemble and len(last) < 2:
+        print(f"--ensemble: {len(last)} GPRFormer run given; the mean needs two or more")
+    elif args.ensemble:
         mean = []
         for group in zip(*last, strict=True):
             first = group[0]
@@ -121,7 +130,7 @@ def main() -> None:
         json.dumps(
             {
                 "data": str(args.data),
-                "bands_m": {name: [low, None if np.isinf(high) else high] for name, low, high in BANDS},
+                "bands_m": {name: [None if np.isinf(a) else a, None if np.isinf(b) else b] for name, a, b in BANDS},
                 "results": results,
             },
             indent=2,

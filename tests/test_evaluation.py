@@ -168,7 +168,8 @@ def test_the_drift_is_where_each_distance_ends(tiny: dict[str, Path]) -> None:
     table = displacement_table(hand_rows(), tiny, site_of={"s-b": "clay"})
     assert table.drift(WHEELS, "s-a") == pytest.approx(-0.01) and table.drift(WHEELS, "s-b") == pytest.approx(0.04)
     assert math.isnan(table.drift(GPRFORMER, "s-b"))
-    drift = table.to_markdown().split("## Distance at the end (% of the distance driven)")[1].split("## ")[0]
+    drift = table.to_markdown().split("## Drift: the distance's error at the end (% of the distance driven)")[1]
+    drift = drift.split("## ")[0]
     assert "| Method | s-a (sand) | s-b (clay) |" in drift
     # The least in size is bold: GPRFormer's 0 on s-a, the wheels' +4.0 on s-b (the oracle never).
     assert "| Wheel encoders | -1.0 | **+4.0** |" in drift
@@ -176,6 +177,8 @@ def test_the_drift_is_where_each_distance_ends(tiny: dict[str, Path]) -> None:
     assert "| Oracle (floor) | 0.0 | 0.0 |" in drift
     with pytest.raises(ParameterError, match="method"):
         table.drift("nobody", "s-a")
+    with pytest.raises(ParameterError, match="sequence"):
+        table.drift(WHEELS, "s-c")
 
 
 def test_the_published_figures_are_the_papers_and_stand_apart(tiny: dict[str, Path]) -> None:

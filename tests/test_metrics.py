@@ -78,6 +78,10 @@ def test_the_metric_scores_only_steps_the_reference_covers_and_pools_by_site() -
     assert by_name["a"].cumulative_rmse_mm == pytest.approx(result.cumulative_rmse_mm)
     backwards = metric.process("c", starts, np.full(4, -0.198), -reference)  # ends 4 mm ahead: short, backwards
     assert backwards.distance_m == pytest.approx(0.4) and backwards.drift == pytest.approx(0.01)
+    # Over the scored steps only.
+    partly = metric.process("e", np.array([0, 1]), np.full(2, 0.198), reference)
+    assert partly.steps.tolist() == [1, 2]  # steps 4 and 5 have a reference but no window
+    assert partly.distance_m == pytest.approx(0.2) and partly.drift == pytest.approx(-0.01)
     still = metric.process("d", starts, np.zeros(4), np.where(np.isnan(reference), np.nan, 0.0))
     assert math.isnan(still.drift) and still.final_error_mm == 0.0
     assert result.to_dict()["steps"] == 4 and pooled["sand"].to_dict()["sequences"] == ["a", "b"]

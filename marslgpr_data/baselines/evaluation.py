@@ -55,7 +55,7 @@ the metric's floor, not a method: it is never marked best."""
 ALL = "all test"
 """The column of every test sequence pooled."""
 TABLES = {"cumulative": "Cumulative displacement RMSE (mm)", "step": "Per-step displacement RMSE (mm)"}
-DRIFT = "Distance at the end (% of the distance driven)"
+DRIFT = "Drift: the distance's error at the end (% of the distance driven)"
 
 
 @dataclass(frozen=True)
@@ -225,6 +225,8 @@ class DisplacementTable:
         distance driven (``DisplacementResult.drift``); NaN where the row has no predictions there."""
         if method not in self.results:
             raise ParameterError("method", f"{method!r} is not a row of the table ({', '.join(self.methods)})")
+        if sequence not in {s.name for s in self.sequences}:
+            raise ParameterError("sequence", f"{sequence!r} is not a test sequence of the table")
         result = self.results[method].get(sequence)
         return result.drift if result is not None else math.nan
 
@@ -249,7 +251,8 @@ class DisplacementTable:
             "",
             "How far each row's cumulative displacement ends from the reference's, as a share of the "
             "distance driven (+: ahead of it, so too long when driving forwards). A bias of scale shows "
-            "here; the cumulative RMSE adds it up over the sequence. Bold: the least, in size.",
+            "here; the cumulative RMSE adds it up over the sequence. Bold: the least in size (the oracle "
+            "is the metric's floor, not a method). -: nothing scored there.",
             "",
         ]
         return out
