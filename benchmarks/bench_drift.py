@@ -95,7 +95,8 @@ def main() -> None:
     known = converted_sequences(args.data)
     tests = {name: read_test_sequence(path) for name, (path, split) in known.items() if split == args.split}
     print(
-        "| run, epoch | sequence | cumulative mm | per step mm | fast steps % | drift % | from slow steps | from middling | from fast |"
+        "| run, epoch | sequence | cumulative mm | per step mm | fast steps % | drift % "
+        "| from slow steps | from middling | from fast |"
     )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     results: dict[str, object] = {}
