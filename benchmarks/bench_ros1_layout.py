@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from marslgpr_data.bags.ros1_index import _fields, _record
+from marslgpr_data.bags.ros1_records import header_fields, parse_record
 from marslgpr_data.convert.ros import RosSource
 from marslgpr_data.topics import load_topics
 
@@ -42,12 +42,12 @@ def sorted_fields(data: bytes) -> tuple[bytes, dict[str, int]]:
     )
     data, indexes = re.subn(index, lambda m: b"\x2f\x00\x00\x00" + m[1] + m[2] + _OP_INDEX + _VER, data, flags=re.S)
     out = bytearray(data)
-    header, _, _ = _record(out, 13)
+    header, _, _ = parse_record(out, 13)
     at, chunk_infos = int.from_bytes(header["index_pos"], "little"), 0
     while at < len(out):
-        head, start, end = _record(out, at)
+        head, start, end = parse_record(out, at)
         if head["op"] == b"\x06":
-            fields = _fields(memoryview(out)[at + 4 : start - 4])
+            fields = header_fields(memoryview(out)[at + 4 : start - 4])
             out[at + 4 : start - 4] = b"".join(
                 struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
                 for name, value in sorted(fields.items())

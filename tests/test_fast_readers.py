@@ -24,7 +24,8 @@ from marslgpr_data.bags import BagFormat
 from marslgpr_data.bags.indexed import IndexUnusable, RandomFile, flatten, in_time_order, merged, read_merged
 from marslgpr_data.bags.mcap_index import McapIndexReader
 from marslgpr_data.bags.reader import BagReader, RawMessage, ReadDigest
-from marslgpr_data.bags.ros1_index import Ros1IndexReader, _record
+from marslgpr_data.bags.ros1_index import Ros1IndexReader
+from marslgpr_data.bags.ros1_records import parse_record
 from marslgpr_data.convert import convert
 from marslgpr_data.h5 import open_sequence
 from marslgpr_data.synth import SynthConfig, synthesize
@@ -181,8 +182,8 @@ def test_a_record_the_index_misnames_is_never_given(worlds: dict[bool, Path], tm
     home, bag = _sequence(worlds, "ros1", tmp_path)
     data = bytearray(bag.read_bytes())
     at = _ros1_first_index_data(bag)
-    _, first, end = _record(data, at)  # the first chunk's first two index-data records
-    _, second, _ = _record(data, end)
+    _, first, end = parse_record(data, at)  # the first chunk's first two index-data records
+    _, second, _ = parse_record(data, end)
     # Swap their first entries' offsets: each now names the other connection's record.
     a, b = bytes(data[first + 8 : first + 12]), bytes(data[second + 8 : second + 12])
     data[first + 8 : first + 12], data[second + 8 : second + 12] = b, a
@@ -282,13 +283,13 @@ def test_a_message_record_in_another_writers_field_order_is_read(
     (gpr,) = [c.id for c in reader.connections if c.topic == "/gpr/traces"]
     reader.close()
     parsed: list[int] = []
-    parse = ros1_index._message
+    parse = ros1_index.message_data
 
     def counted(buffer: bytes, base: int, offset: int, cid: int, time_ns: int) -> bytes:
         parsed.append(cid)
         return parse(buffer, base, offset, cid, time_ns)
 
-    monkeypatch.setattr(ros1_index, "_message", counted)
+    monkeypatch.setattr(ros1_index, "message_data", counted)
     op, conn = b"\x04\x00\x00\x00op=\x02", b"\x09\x00\x00\x00conn=" + struct.pack("<I", gpr)
     time_field = b"\x0d\x00\x00\x00time="
     usual = b"\x26\x00\x00\x00" + op + conn + time_field
@@ -502,7 +503,7 @@ def test_a_damaged_chunk_is_given_up_never_an_unexpected_error(
     if damage == "lz4 payload":
         data[at - 100] ^= 0xFF  # near the end of the first chunk's compressed data
     else:
-        _, first, _ = _record(data, at)
+        _, first, _ = parse_record(data, at)
         struct.pack_into("<I", data, first + 8, 0x7FFF_FFFF)  # the first entry's offset
     bag.write_bytes(bytes(data))
     with BagReader([bag]) as reader, pytest.raises(IndexUnusable):
@@ -575,24 +576,24 @@ def test_chunk_infos_in_another_writers_field_order_are_read(
     """The index section's chunk-info records with their header fields sorted by name (as ROS's
     C++ writer writes them: read by the quick path too) or in reverse order (parsed field by
     field) give the same chunks and messages."""
-    from marslgpr_data.bags.ros1_index import _fields, _usual_chunk_info
+    from marslgpr_data.bags.ros1_records import header_fields, usual_chunk_info
 
     _, bag = _sequence(worlds, "ros1", tmp_path)
     data = bytearray(bag.read_bytes())
-    header, _, _ = _record(data, 13)
+    header, _, _ = parse_record(data, 13)
     at = int.from_bytes(header["index_pos"], "little")
     resorted = 0
     while at < len(data):
-        head, start, end = _record(data, at)
+        head, start, end = parse_record(data, at)
         if head["op"] == b"\x06":
-            before = _usual_chunk_info(bytes(data), at)
+            before = usual_chunk_info(bytes(data), at)
             assert before is not None
-            fields = _fields(memoryview(data)[at + 4 : start - 4])
+            fields = header_fields(memoryview(data)[at + 4 : start - 4])
             data[at + 4 : start - 4] = b"".join(
                 struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
                 for name, value in sorted(fields.items(), reverse=order == "reverse")
             )
-            assert _usual_chunk_info(bytes(data), at) == (before if order == "sorted by name" else None)
+            assert usual_chunk_info(bytes(data), at) == (before if order == "sorted by name" else None)
             resorted += 1
         at = end
     bag.write_bytes(bytes(data))
@@ -604,8 +605,8 @@ def test_index_records_in_another_writers_field_order_are_parsed(monkeypatch: py
     """rosbags writes op, ver, conn, count; ROS's C++ writer sorts the fields by name (conn,
     count, op, ver): both are read by the quick path, and any other order by the generic parser,
     the same."""
-    from marslgpr_data.bags import ros1_index
-    from marslgpr_data.bags.ros1_index import _ChunkInfo, _index_entries
+    from marslgpr_data.bags import ros1_records
+    from marslgpr_data.bags.ros1_records import ChunkInfo, index_entries
 
     def field(name: str, value: bytes) -> bytes:
         return struct.pack("<I", len(name) + 1 + len(value)) + name.encode() + b"=" + value
@@ -615,22 +616,22 @@ def test_index_records_in_another_writers_field_order_are_parsed(monkeypatch: py
     orders = [("op", "ver", "conn", "count"), ("conn", "count", "op", "ver"), ("ver", "op", "count", "conn")]
     values = {"op": b"\x04", "ver": u32(1), "conn": u32(3), "count": u32(2)}
     parsed, slow = [], []
-    parse = ros1_index._record
-    monkeypatch.setattr(ros1_index, "_record", lambda *args: slow.append(args[1]) or parse(*args))
+    parse = ros1_records.parse_record
+    monkeypatch.setattr(ros1_records, "parse_record", lambda *args: slow.append(args[1]) or parse(*args))
     for order in orders:
         header = b"".join(field(name, values[name]) for name in order)
         block = struct.pack("<I", len(header)) + header + struct.pack("<I", len(entries)) + entries
         before = len(slow)
-        parsed.append((_index_entries(_ChunkInfo(0, 0, {3: 2}), block), len(slow) - before))
+        parsed.append((index_entries(ChunkInfo(0, 0, {3: 2}), block), len(slow) - before))
     expected = [(3, 5_000_000_006, 100), (3, 5_000_000_007, 200)]
     assert parsed == [(expected, 0), (expected, 0), (expected, 1)]  # the third order alone is parsed
 
 
 @pytest.mark.parametrize("order", ["op, conn, time", "conn, op, time", "time, op, conn"])
 def test_a_message_record_is_read_quickly_in_either_writers_order(order: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``_message`` (the path of compressed chunks) takes the rosbags library's and the C++
+    """``message_data`` (the path of compressed chunks) takes the rosbags library's and the C++
     writer's field order without the field parser, any other order with it, to the same data."""
-    from marslgpr_data.bags import ros1_index
+    from marslgpr_data.bags import ros1_records
 
     fields = {
         "op": b"\x04\x00\x00\x00op=\x02",
@@ -640,9 +641,9 @@ def test_a_message_record_is_read_quickly_in_either_writers_order(order: str, mo
     header = b"".join(fields[name] for name in order.split(", "))
     record = struct.pack("<I", len(header)) + header + struct.pack("<I", 3) + b"abc"
     slow: list[int] = []
-    parse = ros1_index._record
-    monkeypatch.setattr(ros1_index, "_record", lambda *args: slow.append(args[1]) or parse(*args))
-    assert ros1_index._message(b"xx" + record, 0, 2, 5, 1_000_000_007) == b"abc"
+    parse = ros1_records.parse_record
+    monkeypatch.setattr(ros1_records, "parse_record", lambda *args: slow.append(args[1]) or parse(*args))
+    assert ros1_records.message_data(b"xx" + record, 0, 2, 5, 1_000_000_007) == b"abc"
     assert slow == ([2] if order == "time, op, conn" else [])
     with pytest.raises(IndexUnusable, match="not the one the index names"):
-        ros1_index._message(b"xx" + record, 0, 2, 6, 1_000_000_007)
+        ros1_records.message_data(b"xx" + record, 0, 2, 6, 1_000_000_007)
