@@ -234,7 +234,7 @@ class DisplacementTable:
         out = [f"## {DRIFT}", ""]
         out.append("| Method | " + " | ".join(s.label for s in self.sequences) + " |")
         out.append("|---|" + "---:|" * len(self.sequences))
-        least = {}
+        least: dict[str, float] = {}
         for s in self.sequences:
             drifts = [abs(self.drift(m, s.name)) for m in self.methods if m != ORACLE]
             least[s.name] = min((d for d in drifts if math.isfinite(d)), default=math.nan)
