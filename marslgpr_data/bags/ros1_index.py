@@ -9,7 +9,7 @@ compressed chunk (lz4, bz2) is read once, whole, and decompressed.
 
 Every record read is checked against the index (its op code, connection and time) and the
 index against the chunk infos (the counts); a mismatch is ``IndexUnusable``, never a wrong message.
-The records' layouts, and the parser for any other, are ``ros1_records``'.
+The records' layouts, and the parser for a record laid out any other way, live in ``ros1_records``.
 """
 
 from __future__ import annotations
