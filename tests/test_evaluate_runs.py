@@ -15,7 +15,7 @@ from marslgpr_data.baselines.evaluation import CALIBRATED, ORACLE, WHEELS, load_
 from marslgpr_data.baselines.gprformer import GPRFormerConfig
 from marslgpr_data.baselines.inference import dataset_for, load_model, predict
 from marslgpr_data.baselines.predictions import read_predictions
-from marslgpr_data.baselines.run_evaluation import MEAN, evaluate_runs
+from marslgpr_data.baselines.run_evaluation import MEAN, evaluate_runs, score_runs
 from marslgpr_data.baselines.training import train
 from marslgpr_data.baselines.wick import WickConfig
 from marslgpr_data.cli import main
@@ -64,6 +64,22 @@ def test_evaluate_writes_predictions_and_one_table_into_every_run(h5_world: Path
     assert list(rows) == ["Wick.*"]
     column = table.columns[0]
     assert table.cell("Wick.*", column).steps == table.results["Wick.*"][test.sequences[0]].count
+
+
+def test_score_runs_writes_nothing_and_scores_what_evaluate_writes(
+    h5_world: Path, runs: dict[str, Path], tmp_path: Path
+) -> None:
+    import shutil
+
+    run = shutil.copytree(runs["gprformer"], tmp_path / "gprformer")
+    shutil.rmtree(run / "predictions", ignore_errors=True)
+    shutil.rmtree(run / "evaluation", ignore_errors=True)
+    before = sorted(p.relative_to(run) for p in run.rglob("*"))
+    scored = score_runs([run], h5_world)
+    assert sorted(p.relative_to(run) for p in run.rglob("*")) == before
+    assert [r.title for r in scored.rows] == ["GPRFormer"]
+    assert sorted(scored.files) == SequenceDataset(h5_world, split="test", filters=None).sequences
+    assert scored.table.to_markdown() == evaluate_runs([run], h5_world, plots=False).to_markdown()
 
 
 def test_wick_predicts_the_last_two_steps_of_its_windows(h5_world: Path, runs: dict[str, Path]) -> None:

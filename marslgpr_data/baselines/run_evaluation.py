@@ -6,7 +6,8 @@ then it scores every run together with the wheel encoders, the calibrated wheels
 factor a site, learned on the train split), the mean predictor (the mean training window
 displacement for every window) and the oracle (the metric's floor), and writes the table and
 the plots into each run's ``evaluation/<split>/`` (``DisplacementTable.write``). A sequence a
-run trained or validated on is never scored as its test.
+run trained or validated on is never scored as its test. ``score_runs`` does the same and
+writes nothing: the table of runs on other data, leaving their own evaluation as it was.
 """
 
 from __future__ import annotations
@@ -52,6 +53,32 @@ def evaluate_runs(
 ) -> DisplacementTable:
     """Predict ``split`` of ``data`` with every run, write the predictions and the table into
     every run, and return the table."""
+    scored = score_runs(run_dirs, data, split=split, device=device, on_run=on_run)
+    for row in scored.rows:
+        _write_predictions(row.run, row.title, row.predictions, scored.files, split)
+        scored.table.write(row.run.path / EVALUATION / split, plots=plots)
+    return scored.table
+
+
+@dataclass(frozen=True)
+class ScoredRuns:
+    """What ``score_runs`` found: the table, each run's row and the split's files."""
+
+    table: DisplacementTable
+    rows: list[RunRow]
+    files: dict[str, Path]
+
+
+def score_runs(
+    run_dirs: Sequence[str | Path],
+    data: str | Path,
+    *,
+    split: str = "test",
+    device: str = "cpu",
+    on_run: Callable[[Path], None] | None = None,
+) -> ScoredRuns:
+    """Predict ``split`` of ``data`` with every run's last checkpoint and score it beside the
+    rows that need no model, writing nothing (``evaluate_runs`` writes)."""
     if not run_dirs:
         raise UsageError("give at least one run directory")
     paths = [Path(p).resolve() for p in run_dirs]
@@ -79,7 +106,6 @@ def evaluate_runs(
         net = load_model(run, device=device)
         predictions = predict(net, dataset_for(net, str(data), split))
         rows.append(RunRow(run, title, predictions))
-        _write_predictions(run, title, predictions, files, split)
         interrupt.checkpoint()
 
     # The model-free rows over the windows of the first GPRFormer run (the paper's k), else k = 10.
@@ -95,10 +121,7 @@ def evaluate_runs(
     for row in sorted(rows, key=lambda r: r.run.kind.name == "gprformer"):  # Wick.* before GPRFormer, as the paper
         table_rows[row.title] = row.predictions
     table_rows[ORACLE] = oracle(test)
-    table = displacement_table(table_rows, files, site_of=sites)
-    for run in runs:
-        table.write(run.path / EVALUATION / split, plots=plots)
-    return table
+    return ScoredRuns(displacement_table(table_rows, files, site_of=sites), rows, files)
 
 
 def run_titles(runs: Sequence[Run]) -> list[str]:
