@@ -15,7 +15,15 @@ RMSE:
 
 From the per-site rates it gives the chance that a table of one sequence a site, drawn at
 random from these, shows GPRFormer beating Wick.* on all four (the product of the four rates),
-and it prints the site columns (each site's sequences pooled) with the verdict on them.
+and the verdict on the site columns (each site's sequences pooled).
+
+Then, per test sequence, its mean step between stacked traces beside each learned row's drift
+and cumulative figure (marking where a GPRFormer run loses to Wick.*), and per row a straight
+line through its drifts against the mean steps: the correlation, the slope in points a
+centimetre, the line's drift at the train split's mean step and the scatter about the line. A
+model that leans on its training mean reads a sequence driven slower than the training average
+long and a faster one short; the mean predictor, which takes everything from the mean, gives
+the slope of leaning on it wholly.
 
 The directory holds the runs' training sequences (from which the calibrated wheels and the
 mean predictor learn, as in the table) and the test sequences: links to both, as below. No
@@ -24,10 +32,14 @@ written into the runs.
 
 ::
 
-    marslgpr-data synth /tmp/more-tests/raw -n 24 --duration 600 --test-sequences 24 --seed 2041
-    marslgpr-data convert /tmp/more-tests/raw /tmp/more-tests/h5 --no-keep-raw
+    for s in 2041 2043; do
+        marslgpr-data synth /tmp/more-tests/raw-$s -n 12 --duration 600 --test-sequences 12 --seed $s
+        marslgpr-data convert /tmp/more-tests/raw-$s /tmp/more-tests/h5 --no-keep-raw
+    done
     mkdir /tmp/orderings && ln -s /tmp/paper/h5/* /tmp/more-tests/h5/* /tmp/orderings/
     python benchmarks/bench_orderings.py --data /tmp/orderings /tmp/paper/runs/tuned /tmp/paper/runs/wick
+
+(``/tmp/paper`` as ``bench_baselines.py`` makes it: its four test sequences join the 24.)
 """
 
 from __future__ import annotations
@@ -37,10 +49,13 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from marslgpr_data.baselines.evaluation import WHEELS, DisplacementTable
 from marslgpr_data.baselines.run_evaluation import MEAN, score_runs
+from marslgpr_data.datasets.sequence_dataset import converted_sequences
+from marslgpr_data.h5 import open_sequence
 
 TABLES = ("cumulative", "step")
 
@@ -65,6 +80,48 @@ def site_verdicts(table: DisplacementTable, row: str, other: str, metric: str) -
         for c in table.columns
         if c.kind == "site"
     }
+
+
+def mean_step_m(reference: np.ndarray) -> float:
+    """The mean size of a sequence's steps between stacked traces (m), masked steps left out."""
+    size = np.abs(reference[np.isfinite(reference)])
+    return float(size.mean()) if size.size else float("nan")
+
+
+def training_mean_step_m(data: Path) -> float:
+    """The mean step of the train split's sequences, pooled: the speed a model that leans on its
+    training mean reads where the B-scans say little."""
+    steps = []
+    for path, split in converted_sequences(data).values():
+        if split == "train":
+            with open_sequence(path) as f:
+                reference = f.read("aligned/displacement").astype(np.float64)
+            steps.append(np.abs(reference[np.isfinite(reference)]))
+    return float(np.concatenate(steps).mean()) if steps else float("nan")
+
+
+def drift_against_speed(table: DisplacementTable, rows: list[str], at_m: float) -> dict[str, dict[str, float]]:
+    """Per row: a straight line through its drift on each test sequence against the sequence's
+    mean step. The correlation; the slope, in points of drift a centimetre of mean step; the
+    line's drift at a mean step of ``at_m`` (the training split's); and the scatter about the
+    line (its residuals' standard deviation, points)."""
+    speed = np.array([mean_step_m(s.reference) for s in table.sequences])
+    out = {}
+    for row in rows:
+        drift = np.array([table.drift(row, s.name) for s in table.sequences])
+        keep = np.isfinite(drift) & np.isfinite(speed)
+        if keep.sum() < 3:
+            continue
+        x, y = 100 * speed[keep], 100 * drift[keep]
+        slope, intercept = np.polyfit(x, y, 1)
+        residual = y - (intercept + slope * x)
+        out[row] = {
+            "correlation": float(np.corrcoef(x, y)[0, 1]),
+            "slope_points_per_cm": float(slope),
+            "drift_at_training_mean_step": float(intercept + slope * 100 * at_m),
+            "scatter_points": float(residual.std(ddof=2)),
+        }
+    return out
 
 
 def main() -> None:
@@ -109,6 +166,31 @@ def main() -> None:
             verdict = ", ".join(f"{s} {'yes' if pooled[s] else 'no'}" for s in sites if s in pooled)
             print(f"| {row} | {ordering} | {metric} | {cells} | {chance:.2f} | {verdict} |", flush=True)
 
+    learned = gprformers + wicks
+    train_step = training_mean_step_m(args.data)
+    print()
+    print(f"Each test sequence's mean step and each row's drift (the train split's: {100 * train_step:.2f} cm)")
+    print("| sequence | mean step, cm | " + " | ".join(f"{r}: drift %, cumulative mm" for r in learned) + " |")
+    print("|---|---:|" + "---|" * len(learned))
+    sequences = []
+    for s, column in zip(table.sequences, (c for c in table.columns if c.kind == "sequence"), strict=True):
+        cells = []
+        for r in learned:
+            drift, rmse = table.drift(r, s.name), table.cell(r, column).rmse_mm
+            loses = r in gprformers and any(rmse > table.cell(w, column).rmse_mm for w in wicks)
+            cells.append(f"{100 * drift:+.1f}, {rmse:.0f}" + (" (loses)" if loses else ""))
+        step = mean_step_m(s.reference)
+        sequences.append({"sequence": s.name, "site": s.site, "mean_step_m": step})
+        print(f"| {s.label} | {100 * step:.2f} | " + " | ".join(cells) + " |")
+    against = drift_against_speed(table, [*learned, MEAN], train_step)  # the mean predictor: all from the mean
+    print()
+    print("| row | correlation of drift and mean step | points a cm | drift at the train split's mean step | scatter |")
+    print("|---|---:|---:|---:|---:|")
+    for r, fit in against.items():
+        print(
+            f"| {r} | {fit['correlation']:+.2f} | {fit['slope_points_per_cm']:+.1f} "
+            f"| {fit['drift_at_training_mean_step']:+.1f} | {fit['scatter_points']:.1f} |"
+        )
     print()
     print(table.to_markdown())
     args.results.parent.mkdir(parents=True, exist_ok=True)
@@ -118,6 +200,9 @@ def main() -> None:
                 "data": str(args.data),
                 "runs": [str(p) for p in args.runs],
                 "orderings": records,
+                "training_mean_step_m": train_step,
+                "sequences": sequences,
+                "drift_against_speed": against,
                 "table": table.records(),
             },
             indent=2,
