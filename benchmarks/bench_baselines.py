@@ -21,7 +21,9 @@ time went, and checks the orderings the paper reports on real data:
 ``--variants tuned-nll`` adds the tuned GPRFormer with a heteroscedastic head (a variance per
 window, Gaussian negative log-likelihood), whose evaluation reports its calibration;
 ``tuned-shift40`` the tuned one with shifts of up to 40 samples; ``tuned-seed1`` the tuned one
-from another seed (weights, validation draw, shuffling), to see how much two runs differ. A run
+from another seed (weights, validation draw, shuffling), to see how much two runs differ;
+``tuned-k20`` the tuned one reading windows of 20 traces (k = 20, the paper's Fig. 6 axis),
+to see whether a longer window pulls less towards the training mean. A run
 directory that exists is resumed (a finished one trains nothing), so runs trained apart, at a
 thread each, are put in one table by naming them all.
 """
@@ -58,6 +60,7 @@ VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "tuned-nll": ("gprformer", {**TUNED, "heteroscedastic": True, "loss": "gaussian_nll"}),
     "tuned-shift40": ("gprformer", {**TUNED, "augment_shift": 40}),
     "tuned-seed1": ("gprformer", {**TUNED, "seed": 1}),
+    "tuned-k20": ("gprformer", {**TUNED, "window": 20}),
 }
 """Each run of the benchmark: the model and the config keys it changes from the model's defaults."""
 

@@ -3,10 +3,10 @@
 The paper's table has one test sequence a site. On the synthetic world a ten-minute sequence's
 cumulative cell is decided by a few percent of drift (``bench_drift.py``), so whether
 "GPRFormer beats Wick.* on every test sequence" holds on one draw of four sequences is a matter
-of chance that the table cannot show. This benchmark scores trained runs (``bench_baselines.py``'s run
-directories, their last checkpoints) on a directory with many test sequences a site and counts
-on how many of each site's sequences each ordering holds, for the cumulative and the per-step
-RMSE:
+of chance that the table cannot show. This benchmark scores trained runs (the run directories
+of ``bench_baselines.py``, their last checkpoints) on a directory with many test sequences a
+site and counts on how many of each site's sequences each ordering holds, for the cumulative
+and the per-step RMSE:
 
 - each GPRFormer run against each Wick.* run;
 - each GPRFormer run against the mean predictor;
@@ -15,15 +15,16 @@ RMSE:
 
 From the per-site rates it gives the chance that a table of one sequence a site, drawn at
 random from these, shows GPRFormer beating Wick.* on all four (the product of the four rates),
-and the verdict on the site columns (each site's sequences pooled).
+and the verdict on the site columns (each site's sequences pooled; a single site has none).
 
 Then, per test sequence, its mean step between stacked traces beside each learned row's drift
 and cumulative figure (marking where a GPRFormer run loses to Wick.*), and per row a straight
 line through its drifts against the mean steps: the correlation, the slope in points a
-centimetre, the line's drift at the train split's mean step and the scatter about the line. A
-model that leans on its training mean reads a sequence driven slower than the training average
-long and a faster one short; the mean predictor, which takes everything from the mean, gives
-the slope of leaning on it wholly.
+centimetre, the line's drift at the train split's mean step and the scatter about the line.
+The mean step is the sequence's, over all its steps (Wick.* scores all but the first 200 or
+so). A model that leans on its training mean reads a sequence driven slower than the training
+average long and a faster one short; the mean predictor, which takes everything from the mean,
+gives the slope of leaning on it wholly.
 
 The directory holds the runs' training sequences (from which the calibrated wheels and the
 mean predictor learn, as in the table) and the test sequences: links to both, as below. No
@@ -74,12 +75,19 @@ def wins(table: DisplacementTable, row: str, other: str, metric: str) -> dict[st
 
 
 def site_verdicts(table: DisplacementTable, row: str, other: str, metric: str) -> dict[str, bool]:
-    """Per site, on its sequences pooled: whether ``row`` scores below ``other``."""
-    return {
-        c.site or "unknown": table.cell(row, c, metric).rmse_mm < table.cell(other, c, metric).rmse_mm
-        for c in table.columns
-        if c.kind == "site"
-    }
+    """Per site, on its sequences pooled: whether ``row`` scores below ``other`` (a site where
+    either has nothing to score is left out)."""
+    out = {}
+    for c in (c for c in table.columns if c.kind == "site"):
+        a, b = table.cell(row, c, metric).rmse_mm, table.cell(other, c, metric).rmse_mm
+        if not (math.isnan(a) or math.isnan(b)):
+            out[c.site or "unknown"] = a < b
+    return out
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value``, or None where it is NaN (JSON has no NaN)."""
+    return None if math.isnan(value) else value
 
 
 def mean_step_m(reference: np.ndarray) -> float:
@@ -150,7 +158,8 @@ def main() -> None:
     for row, other, ordering in comparisons:
         for metric in TABLES:
             counts = wins(table, row, other, metric)
-            chance = math.prod(won / n for won, n in counts.values()) if counts else math.nan
+            # One random sequence a site: the product over every site, so only when each has one.
+            chance = math.prod(won / n for won, n in counts.values()) if set(counts) == set(sites) else math.nan
             pooled = site_verdicts(table, row, other, metric)
             records.append(
                 {
@@ -158,12 +167,12 @@ def main() -> None:
                     "other": other,
                     "metric": metric,
                     "wins": {s: list(v) for s, v in counts.items()},
-                    "chance_all_sites": chance,
+                    "chance_all_sites": finite_or_none(chance),
                     "pooled": pooled,
                 }
             )
             cells = " | ".join(f"{counts[s][0]} of {counts[s][1]}" if s in counts else "-" for s in sites)
-            verdict = ", ".join(f"{s} {'yes' if pooled[s] else 'no'}" for s in sites if s in pooled)
+            verdict = ", ".join(f"{s} {'yes' if pooled[s] else 'no'}" if s in pooled else f"{s} -" for s in sites)
             print(f"| {row} | {ordering} | {metric} | {cells} | {chance:.2f} | {verdict} |", flush=True)
 
     learned = gprformers + wicks
@@ -180,7 +189,7 @@ def main() -> None:
             loses = r in gprformers and any(rmse > table.cell(w, column).rmse_mm for w in wicks)
             cells.append(f"{100 * drift:+.1f}, {rmse:.0f}" + (" (loses)" if loses else ""))
         step = mean_step_m(s.reference)
-        sequences.append({"sequence": s.name, "site": s.site, "mean_step_m": step})
+        sequences.append({"sequence": s.name, "site": s.site, "mean_step_m": finite_or_none(step)})
         print(f"| {s.label} | {100 * step:.2f} | " + " | ".join(cells) + " |")
     against = drift_against_speed(table, [*learned, MEAN], train_step)  # the mean predictor: all from the mean
     print()
@@ -200,7 +209,7 @@ def main() -> None:
                 "data": str(args.data),
                 "runs": [str(p) for p in args.runs],
                 "orderings": records,
-                "training_mean_step_m": train_step,
+                "training_mean_step_m": finite_or_none(train_step),
                 "sequences": sequences,
                 "drift_against_speed": against,
                 "table": table.records(),

@@ -74,9 +74,13 @@ def test_score_runs_writes_nothing_and_scores_what_evaluate_writes(
     run = shutil.copytree(runs["gprformer"], tmp_path / "gprformer")
     shutil.rmtree(run / "predictions", ignore_errors=True)
     shutil.rmtree(run / "evaluation", ignore_errors=True)
-    before = sorted(p.relative_to(run) for p in run.rglob("*"))
+
+    def listing() -> list[tuple[Path, int, int]]:  # every file, its size and when it was last written
+        return sorted((p.relative_to(run), p.stat().st_size, p.stat().st_mtime_ns) for p in run.rglob("*"))
+
+    before = listing()
     scored = score_runs([run], h5_world)
-    assert sorted(p.relative_to(run) for p in run.rglob("*")) == before
+    assert listing() == before
     assert [r.title for r in scored.rows] == ["GPRFormer"]
     assert sorted(scored.files) == SequenceDataset(h5_world, split="test", filters=None).sequences
     assert scored.table.to_markdown() == evaluate_runs([run], h5_world, plots=False).to_markdown()

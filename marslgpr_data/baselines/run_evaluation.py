@@ -52,7 +52,8 @@ def evaluate_runs(
     on_run: Callable[[Path], None] | None = None,
 ) -> DisplacementTable:
     """Predict ``split`` of ``data`` with every run, write the predictions and the table into
-    every run, and return the table."""
+    every run, and return the table. Nothing is written until every run is predicted and the
+    table is made, so an error or a Ctrl-C on the way leaves each run's evaluation as it was."""
     scored = score_runs(run_dirs, data, split=split, device=device, on_run=on_run)
     for row in scored.rows:
         _write_predictions(row.run, row.title, row.predictions, scored.files, split)
