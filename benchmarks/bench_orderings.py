@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from marslgpr_data.baselines.evaluation import WHEELS, DisplacementTable
+from marslgpr_data.baselines.evaluation import WHEELS, Column, DisplacementTable
 from marslgpr_data.baselines.run_evaluation import MEAN, score_runs
 from marslgpr_data.datasets.sequence_dataset import converted_sequences
 from marslgpr_data.h5 import open_sequence
@@ -61,28 +61,29 @@ from marslgpr_data.h5 import open_sequence
 TABLES = ("cumulative", "step")
 
 
+def beats(table: DisplacementTable, row: str, other: str, column: Column, metric: str) -> bool | None:
+    """Whether ``row`` scores below ``other`` in ``column``; None where either has nothing there."""
+    a, b = table.cell(row, column, metric).rmse_mm, table.cell(other, column, metric).rmse_mm
+    return None if math.isnan(a) or math.isnan(b) else a < b
+
+
 def wins(table: DisplacementTable, row: str, other: str, metric: str) -> dict[str, tuple[int, int]]:
     """Per site: on how many of its test sequences ``row`` scores below ``other``, of how many
     both scored."""
     out: dict[str, tuple[int, int]] = {}
     for column in (c for c in table.columns if c.kind == "sequence"):
-        a, b = table.cell(row, column, metric).rmse_mm, table.cell(other, column, metric).rmse_mm
-        if math.isnan(a) or math.isnan(b):
-            continue
-        won, n = out.get(column.site or "unknown", (0, 0))
-        out[column.site or "unknown"] = (won + (a < b), n + 1)
+        won = beats(table, row, other, column, metric)
+        if won is not None:
+            so_far, n = out.get(column.site or "unknown", (0, 0))
+            out[column.site or "unknown"] = (so_far + won, n + 1)
     return out
 
 
 def site_verdicts(table: DisplacementTable, row: str, other: str, metric: str) -> dict[str, bool]:
     """Per site, on its sequences pooled: whether ``row`` scores below ``other`` (a site where
     either has nothing to score is left out)."""
-    out = {}
-    for c in (c for c in table.columns if c.kind == "site"):
-        a, b = table.cell(row, c, metric).rmse_mm, table.cell(other, c, metric).rmse_mm
-        if not (math.isnan(a) or math.isnan(b)):
-            out[c.site or "unknown"] = a < b
-    return out
+    verdicts = {c.site or "unknown": beats(table, row, other, c, metric) for c in table.columns if c.kind == "site"}
+    return {site: won for site, won in verdicts.items() if won is not None}
 
 
 def finite_or_none(value: float) -> float | None:
@@ -99,21 +100,22 @@ def mean_step_m(reference: np.ndarray) -> float:
 def training_mean_step_m(data: Path) -> float:
     """The mean step of the train split's sequences, pooled: the speed a model that leans on its
     training mean reads where the B-scans say little."""
-    steps = []
+    references = []
     for path, split in converted_sequences(data).values():
         if split == "train":
             with open_sequence(path) as f:
-                reference = f.read("aligned/displacement").astype(np.float64)
-            steps.append(np.abs(reference[np.isfinite(reference)]))
-    return float(np.concatenate(steps).mean()) if steps else float("nan")
+                references.append(f.read("aligned/displacement").astype(np.float64))
+    return mean_step_m(np.concatenate(references)) if references else float("nan")
 
 
-def drift_against_speed(table: DisplacementTable, rows: list[str], at_m: float) -> dict[str, dict[str, float]]:
+def drift_against_speed(
+    table: DisplacementTable, rows: list[str], speed: np.ndarray, at_m: float
+) -> dict[str, dict[str, float]]:
     """Per row: a straight line through its drift on each test sequence against the sequence's
-    mean step. The correlation; the slope, in points of drift a centimetre of mean step; the
-    line's drift at a mean step of ``at_m`` (the training split's); and the scatter about the
-    line (its residuals' standard deviation, points)."""
-    speed = np.array([mean_step_m(s.reference) for s in table.sequences])
+    mean step (``speed``, m, in the order of ``table.sequences``). The correlation; the slope,
+    in points of drift a centimetre of mean step; the line's drift at a mean step of ``at_m``
+    (the training split's); and the scatter about the line (its residuals' standard deviation,
+    points)."""
     out = {}
     for row in rows:
         drift = np.array([table.drift(row, s.name) for s in table.sequences])
@@ -181,17 +183,19 @@ def main() -> None:
     print(f"Each test sequence's mean step and each row's drift (the train split's: {100 * train_step:.2f} cm)")
     print("| sequence | mean step, cm | " + " | ".join(f"{r}: drift %, cumulative mm" for r in learned) + " |")
     print("|---|---:|" + "---|" * len(learned))
+    speed = np.array([mean_step_m(s.reference) for s in table.sequences])
     sequences = []
-    for s, column in zip(table.sequences, (c for c in table.columns if c.kind == "sequence"), strict=True):
+    columns = (c for c in table.columns if c.kind == "sequence")
+    for s, column, step in zip(table.sequences, columns, speed, strict=True):
         cells = []
         for r in learned:
             drift, rmse = table.drift(r, s.name), table.cell(r, column).rmse_mm
-            loses = r in gprformers and any(rmse > table.cell(w, column).rmse_mm for w in wicks)
+            loses = r in gprformers and any(beats(table, w, r, column, "cumulative") for w in wicks)
             cells.append(f"{100 * drift:+.1f}, {rmse:.0f}" + (" (loses)" if loses else ""))
-        step = mean_step_m(s.reference)
-        sequences.append({"sequence": s.name, "site": s.site, "mean_step_m": finite_or_none(step)})
+        sequences.append({"sequence": s.name, "site": s.site, "mean_step_m": finite_or_none(float(step))})
         print(f"| {s.label} | {100 * step:.2f} | " + " | ".join(cells) + " |")
-    against = drift_against_speed(table, [*learned, MEAN], train_step)  # the mean predictor: all from the mean
+    # The mean predictor too: its slope is that of taking everything from the mean.
+    against = drift_against_speed(table, [*learned, MEAN], speed, train_step)
     print()
     print("| row | correlation of drift and mean step | points a cm | drift at the train split's mean step | scatter |")
     print("|---|---:|---:|---:|---:|")

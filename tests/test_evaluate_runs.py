@@ -4,6 +4,7 @@ late windows, a heteroscedastic model's calibration, and the command line."""
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,6 @@ def test_evaluate_writes_predictions_and_one_table_into_every_run(h5_world: Path
 def test_score_runs_writes_nothing_and_scores_what_evaluate_writes(
     h5_world: Path, runs: dict[str, Path], tmp_path: Path
 ) -> None:
-    import shutil
-
     run = shutil.copytree(runs["gprformer"], tmp_path / "gprformer")
     shutil.rmtree(run / "predictions", ignore_errors=True)
     shutil.rmtree(run / "evaluation", ignore_errors=True)
