@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,7 @@ def test_a_tiny_run_lowers_the_loss_and_writes_a_self_describing_run(h5_world: P
 
     record = json.loads((tmp_path / "run" / "run.json").read_text())
     assert record["model"] == "gprformer" and record["seed"] == 0 and record["config"]["samples"] == 200
+    assert record["threads"] == torch.get_num_threads() == 1
     assert GPRFormerConfig.from_dict(record["config"]) == dataclasses.replace(config, samples=200)
     files = record["data"]["files"]
     assert sorted(f["role"] for f in files) == ["train", "train", "val"]  # three train sequences, one held out
@@ -95,21 +97,53 @@ def test_a_checkpoint_round_trips_bit_exactly(h5_world: Path, tmp_path: Path) ->
     assert_same_weights(load_model(open_run(tmp_path / "run"), epoch=7).state_dict(), net.state_dict())
 
 
-def test_resume_after_ctrl_c_gives_the_weights_of_an_uninterrupted_run(h5_world: Path, tmp_path: Path) -> None:
-    train(h5_world, tmp_path / "whole", "gprformer", TINY, device="cpu", keep_checkpoints=None)
+def stopped_after_two_epochs(h5_world: Path, out: Path) -> None:
+    """Train TINY into ``out`` and stop it, as Ctrl-C would, after its second epoch."""
 
     def stop_after_two(record: object) -> None:
         if record.epoch == 2:  # type: ignore[attr-defined]
             raise Stop
 
     with pytest.raises(Stop):
-        train(h5_world, tmp_path / "cut", "gprformer", TINY, device="cpu", on_epoch=stop_after_two)
+        train(h5_world, out, "gprformer", TINY, device="cpu", on_epoch=stop_after_two)
+
+
+def test_resume_after_ctrl_c_gives_the_weights_of_an_uninterrupted_run(h5_world: Path, tmp_path: Path) -> None:
+    train(h5_world, tmp_path / "whole", "gprformer", TINY, device="cpu", keep_checkpoints=None)
+    stopped_after_two_epochs(h5_world, tmp_path / "cut")
     assert open_run(tmp_path / "cut").last_epoch() == 2
     run = train(h5_world, tmp_path / "cut", "gprformer", device="cpu", resume=True)
     assert [r.epoch for r in run.history] == [1, 2, 3]
     assert_same_weights(weights(tmp_path / "whole"), weights(tmp_path / "cut"))
     whole = open_run(tmp_path / "whole").history
     assert [r.train_loss for r in run.history] == [r.train_loss for r in whole]
+
+
+def test_resuming_at_another_number_of_threads_warns(h5_world: Path, tmp_path: Path) -> None:
+    stopped_after_two_epochs(h5_world, tmp_path / "cut")  # at one thread (the module's fixture)
+    torch.set_num_threads(2)
+    try:
+        with pytest.warns(UserWarning, match=r"started at 1 CPU thread, resumed at 2: .*--threads 1"):
+            train(h5_world, tmp_path / "cut", "gprformer", device="cpu", resume=True)
+    finally:
+        torch.set_num_threads(1)
+
+
+def test_train_resume_on_the_command_line_goes_on_at_the_runs_threads(h5_world: Path, tmp_path: Path) -> None:
+    # Sums split over two threads round otherwise than over one, so even this tiny model's
+    # weights differ after an epoch at two threads: only the run's own count gives the same bits.
+    train(h5_world, tmp_path / "whole", "gprformer", TINY, device="cpu")
+    stopped_after_two_epochs(h5_world, tmp_path / "cut")
+    torch.set_num_threads(2)  # the process's default is not what the run started with
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            argv = ["train", "gprformer", "--data", str(h5_world), "--out", str(tmp_path / "cut"), "--resume"]
+            assert main(argv) == 0
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(1)
+    assert_same_weights(weights(tmp_path / "whole"), weights(tmp_path / "cut"))
 
 
 def test_ctrl_c_in_the_middle_of_an_epoch_keeps_only_finished_epochs(h5_world: Path, tmp_path: Path) -> None:
@@ -329,6 +363,8 @@ def test_train_on_the_command_line(h5_world: Path, tmp_path: Path, capsys: pytes
     assert run.config.seed == 3 and run.config.epochs == 2 and run.config.width == 16
     assert main([*argv, "--epochs", "3", "--resume"]) == 2
     assert "epochs=2 (not 3)" in capsys.readouterr().err
+    assert main([*argv, "--threads", "0", "--resume"]) == 2
+    assert "--threads must be at least 1, not 0" in capsys.readouterr().err
     assert main(["train", "gprformer", "--data", str(h5_world), "--out", str(out), "--resume"]) == 0
     assert "nothing to do" in capsys.readouterr().err.lower()
 

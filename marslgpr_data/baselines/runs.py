@@ -4,7 +4,8 @@
 
     RUN_DIR/
       run.json                  the model, its full config, the toolkit and torch versions,
-                                the seed, the device, and each data file with its sha256 and role
+                                the seed, the device and CPU threads, and each data file with
+                                its sha256 and role
       history.csv               one row per finished epoch: losses, learning rate, time, where it went
       checkpoints/epoch-NNNN.pt weights, optimizer and schedule after epoch NNNN (the last few kept)
       predictions/SPLIT/, evaluation/SPLIT/ written by ``evaluate``; model.onnx by ``export --onnx``
@@ -188,6 +189,7 @@ def create_run(
         "toolkit": __version__,
         "torch": torch.__version__,
         "device": device,
+        "threads": torch.get_num_threads(),  # sums split over threads round differently
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "data": {
             "root": data_root,

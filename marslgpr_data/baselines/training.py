@@ -2,9 +2,10 @@
 
 It uses only the public API a user's own model would (``MarsLGPRDataModule`` for the splits,
 ``SequenceDataset`` for the windows). Every epoch ends in a checkpoint; ``resume=True``
-continues a stopped run from its last one and gives, on the CPU, bit for bit the weights an
-uninterrupted run would: each epoch's shuffling, dropout and augmentations are seeded from the
-config's seed and the epoch's number, never from what ran before.
+continues a stopped run from its last one and gives, on the CPU at the same number of threads,
+bit for bit the weights an uninterrupted run would: each epoch's shuffling, dropout and
+augmentations are seeded from the config's seed and the epoch's number, never from what ran
+before.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +30,7 @@ from ..datasets import MarsLGPRDataModule, SequenceDataset, collate_windows
 from ..datasets.sequence_dataset import Root
 from ..errors import DataError, ParameterError, UsageError
 from ..h5 import open_sequence
+from ..words import plural
 from .config import TrainingConfig
 from .models import ModelKind, model_kind
 from .runs import EpochRecord, Run, create_run, open_run
@@ -210,6 +213,8 @@ def train(
         run = create_run(out, kind, config, files, str(chosen), str(data))
     else:
         check_same_data(run, files)
+        if chosen.type == "cpu":
+            warn_other_threads(run)
 
     if config.direction == "magnitude":
         _require_wheels(files)
@@ -280,6 +285,19 @@ def check_same_data(run: Run, files: list[tuple[str, Path, str]]) -> None:
         raise UsageError(
             f"{run.path}: the data changed since the run started ({', '.join(changed)} converted again); "
             "start a new run"
+        )
+
+
+def warn_other_threads(run: Run) -> None:
+    """Warn when ``run`` goes on at another number of CPU threads than it started with: it
+    trains as well, but not bit for bit as an uninterrupted run (a sum split over other threads
+    rounds differently, and each step starts from the last one's rounding)."""
+    started, now = run.record.get("threads"), torch.get_num_threads()
+    if isinstance(started, int) and started != now:
+        warnings.warn(
+            f"{run.path}: started at {plural(started, 'CPU thread')}, resumed at {now}: it will not be bit for bit "
+            f"an uninterrupted run; resume with `--threads {started}` (torch.set_num_threads({started})) for that",
+            stacklevel=3,
         )
 
 

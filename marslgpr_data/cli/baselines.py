@@ -97,6 +97,12 @@ class TrainingDisplay:
 @click.option("--resume", is_flag=True, help="Continue the run in --out after its last finished epoch.")
 @click.option("--workers", type=int, default=0, show_default=True, help="DataLoader worker processes.")
 @click.option(
+    "--threads",
+    type=int,
+    help="CPU threads for torch (default: torch's own, or with --resume the run's). A CPU run is the "
+    "same bit for bit only at the same number of threads.",
+)
+@click.option(
     "--keep-checkpoints",
     default="2",
     show_default=True,
@@ -112,6 +118,7 @@ def train(
     device: str,
     resume: bool,
     workers: int,
+    threads: int | None,
     keep_checkpoints: str,
 ) -> None:
     """Train MODEL (gprformer or wick) on the train split of --data into the run directory --out.
@@ -120,10 +127,10 @@ def train(
     every key); --epochs and --seed override the file. Whole sequences of the train split are
     held out for validation (the config's val_sequences; the end of a lone one). Each epoch
     ends in a checkpoint (checkpoints/epoch-NNNN.pt, with the full config) and a row of
-    history.csv; run.json says the model, config, toolkit version, seed, device and every data
-    file with its sha256. Ctrl-C stops after the current step, keeping the finished epochs;
-    --resume continues from the last of them, and on the CPU gives the same weights as an
-    uninterrupted run.
+    history.csv; run.json says the model, config, toolkit version, seed, device, CPU threads and
+    every data file with its sha256. Ctrl-C stops after the current step, keeping the finished
+    epochs; --resume continues from the last of them at the run's number of threads, and on the
+    CPU gives the same weights as an uninterrupted run.
     """
     from ..baselines.models import model_kind
     from ..baselines.runs import open_run
@@ -138,6 +145,15 @@ def train(
         raise UsageError(f"--epochs must be at least 1, not {epochs}")
     if seed is not None and seed < 0:
         raise UsageError(f"--seed must be at least 0, not {seed}")
+    if threads is not None and threads < 1:
+        raise UsageError(f"--threads must be at least 1, not {threads}")
+    if threads is None and resume:
+        started = open_run(out).record.get("threads")
+        threads = started if isinstance(started, int) and started >= 1 else None
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
     kind = model_kind(model)
     config = None
     if not resume or config_file or epochs is not None or seed is not None:
