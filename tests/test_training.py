@@ -119,28 +119,50 @@ def test_resume_after_ctrl_c_gives_the_weights_of_an_uninterrupted_run(h5_world:
     assert [r.train_loss for r in run.history] == [r.train_loss for r in whole]
 
 
+def thread_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
+    return [str(w.message) for w in caught if "CPU thread" in str(w.message)]
+
+
 def test_resuming_at_another_number_of_threads_warns(h5_world: Path, tmp_path: Path) -> None:
     stopped_after_two_epochs(h5_world, tmp_path / "cut")  # at one thread (the module's fixture)
     torch.set_num_threads(2)
     try:
-        with pytest.warns(UserWarning, match=r"started at 1 CPU thread, resumed at 2: .*--threads 1"):
+        with pytest.warns(UserWarning, match=r"started at 1 CPU thread, resumed at 2: .*--threads 1") as caught:
             train(h5_world, tmp_path / "cut", "gprformer", device="cpu", resume=True)
+        assert [w.filename for w in caught if "CPU thread" in str(w.message)] == [__file__]  # names the caller
+        # a run.json from before the threads were recorded resumes without a word about them
+        stopped_after_two_epochs(h5_world, tmp_path / "old")
+        record = json.loads((tmp_path / "old" / "run.json").read_text())
+        del record["threads"]
+        (tmp_path / "old" / "run.json").write_text(json.dumps(record))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            train(h5_world, tmp_path / "old", "gprformer", device="cpu", resume=True)
+        assert thread_warnings(caught) == []
     finally:
         torch.set_num_threads(1)
 
 
 def test_train_resume_on_the_command_line_goes_on_at_the_runs_threads(h5_world: Path, tmp_path: Path) -> None:
-    # Sums split over two threads round otherwise than over one, so even this tiny model's
-    # weights differ after an epoch at two threads: only the run's own count gives the same bits.
+    # Even this tiny model ended an epoch with other weights at two threads than at one on the
+    # 2-core machine this was written on, so the weights catch a resume at the process's count.
     train(h5_world, tmp_path / "whole", "gprformer", TINY, device="cpu")
     stopped_after_two_epochs(h5_world, tmp_path / "cut")
-    torch.set_num_threads(2)  # the process's default is not what the run started with
+    stopped_after_two_epochs(h5_world, tmp_path / "told")
+    torch.set_num_threads(2)  # the process's default is not what the runs started with
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            argv = ["train", "gprformer", "--data", str(h5_world), "--out", str(tmp_path / "cut"), "--resume"]
-            assert main(argv) == 0
-        assert torch.get_num_threads() == 1
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            argv = ["train", "gprformer", "--data", str(h5_world), "--resume"]
+            assert main([*argv, "--out", str(tmp_path / "cut")]) == 0
+            assert torch.get_num_threads() == 1
+            assert thread_warnings(caught) == []
+            assert main([*argv, "--out", str(tmp_path / "told"), "--threads", "2"]) == 0  # as asked, and told
+            assert torch.get_num_threads() == 2
+            assert thread_warnings(caught) == [
+                f"{tmp_path / 'told'}: started at 1 CPU thread, resumed at 2: it will not be bit for bit an "
+                "uninterrupted run; resume with `--threads 1` (torch.set_num_threads(1)) for that"
+            ]
     finally:
         torch.set_num_threads(1)
     assert_same_weights(weights(tmp_path / "whole"), weights(tmp_path / "cut"))

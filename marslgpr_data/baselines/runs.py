@@ -88,6 +88,14 @@ class Run:
     def checkpoints(self) -> Path:
         return self.path / CHECKPOINTS
 
+    @property
+    def cpu_threads(self) -> int | None:
+        """The CPU threads a run on the CPU started with (None: on a GPU, or a run.json from
+        before they were recorded): its bits are the same only at as many."""
+        threads = self.record.get("threads")
+        on_cpu = self.record.get("device") == "cpu"
+        return threads if on_cpu and isinstance(threads, int) and threads >= 1 else None
+
     def remove_orphans(self) -> None:
         """Remove checkpoints a killed run left half-written (``atomic.remove_orphans``)."""
         if self.checkpoints.is_dir():

@@ -292,8 +292,8 @@ def warn_other_threads(run: Run) -> None:
     """Warn when ``run`` goes on at another number of CPU threads than it started with: it
     trains as well, but not bit for bit as an uninterrupted run (a sum split over other threads
     rounds differently, and each step starts from the last one's rounding)."""
-    started, now = run.record.get("threads"), torch.get_num_threads()
-    if isinstance(started, int) and started != now:
+    started, now = run.cpu_threads, torch.get_num_threads()
+    if started is not None and started != now:
         warnings.warn(
             f"{run.path}: started at {plural(started, 'CPU thread')}, resumed at {now}: it will not be bit for bit "
             f"an uninterrupted run; resume with `--threads {started}` (torch.set_num_threads({started})) for that",

@@ -147,9 +147,9 @@ def train(
         raise UsageError(f"--seed must be at least 0, not {seed}")
     if threads is not None and threads < 1:
         raise UsageError(f"--threads must be at least 1, not {threads}")
-    if threads is None and resume:
-        started = open_run(out).record.get("threads")
-        threads = started if isinstance(started, int) and started >= 1 else None
+    resumed = open_run(out) if resume else None
+    if threads is None and resumed is not None:
+        threads = resumed.cpu_threads
     if threads is not None:
         import torch
 
@@ -157,7 +157,7 @@ def train(
     kind = model_kind(model)
     config = None
     if not resume or config_file or epochs is not None or seed is not None:
-        table = open_run(out).config.to_dict() if resume else {}  # what is given must match the run's
+        table = resumed.config.to_dict() if resumed else {}  # what is given must match the run's
         table.update(read_config_file(config_file) if config_file else {})
         try:
             config = kind.configure(table, epochs=epochs, seed=seed)
