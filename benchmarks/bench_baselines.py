@@ -52,7 +52,8 @@ TUNED: dict[str, object] = {
     "augment_gain": 0.1,
     "augment_shift": 16,
 }
-"""The changes to training GPRFormer needs here (docs/baselines.md says what each does, as measured)."""
+"""The changes to training GPRFormer needs here (docs/baselines.md says what each does, docs/baselines-results.md
+what they measured)."""
 VARIANTS: dict[str, tuple[str, dict[str, object]]] = {
     "paper": ("gprformer", {}),
     "tuned": ("gprformer", TUNED),
