@@ -1,4 +1,4 @@
-"""Every relative link of the README and docs/ leads somewhere: the file exists, and a `#anchor`
+"""Every relative link of the READMEs and docs/ leads somewhere: the file exists, and a `#anchor`
 names a heading of it, as GitHub makes anchors from headings (so moving a section between pages
 cannot leave a link behind)."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PAGES = [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 CODE_BLOCK = re.compile(r"^```.*?^```", flags=re.S | re.M)
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 
