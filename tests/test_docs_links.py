@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 CODE_BLOCK = re.compile(r"^```.*?^```", flags=re.S | re.M)
-LINK = re.compile(r"\]\(([^)\s]+)\)")
+LINK = re.compile(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 
 
 def anchors(markdown: str) -> set[str]:
@@ -40,8 +40,8 @@ def test_anchors_are_made_as_github_makes_them() -> None:
 
 def test_links_are_found_outside_code_blocks(tmp_path: Path) -> None:
     page = tmp_path / "page.md"
-    page.write_text("[a](a.md#x) and [web](https://example.org)\n```\n[b](b.md)\n```\n")
-    assert links(page) == ["a.md#x"]
+    page.write_text('[a](a.md#x) and [web](https://example.org) and [t](c.md "title")\n```\n[b](b.md)\n```\n')
+    assert links(page) == ["a.md#x", "c.md"]
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
